@@ -1,0 +1,1 @@
+"""Subcommands of ``arcball-hid``; ``cli.COMMAND_MODULES`` lists them in order."""

@@ -1,0 +1,96 @@
+"""The units that flow between pipeline stages, as frozen slotted dataclasses.
+
+The order of flow, and which module makes each:
+
+    source (sources/*)          -> DeviceInfo once per connection, RawReport per input report
+    decoder (hidspec/decode.py) -> PointerReport per RawReport (fields named as in the HID spec)
+    pointer stage (pipeline.py) -> Orientation per PointerReport that changed anything
+
+Time is always ``t_us``: integer microseconds, from the device where it stamps
+its reports (serial firmware) or from the I/O edge's ``time.monotonic_ns()``.
+No stage reads the clock itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceInfo:
+    """What a source knows about the device it opened (hid-recorder's R:, N:, I:, P: lines)."""
+
+    name: str
+    report_descriptor: bytes
+    bus: int = 0x03  # BUS_USB, as in linux/input.h
+    vendor_id: int = 0
+    product_id: int = 0
+    phys: str = ""
+    serial: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class RawReport:
+    """One HID input report, exactly as the device sent it.
+
+    ``data`` includes the leading report-ID byte when the descriptor uses report IDs.
+    ``device`` is the index of the device within a multi-device recording (``D:``).
+    """
+
+    t_us: int
+    data: bytes
+    device: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class AxisInfo:
+    """One decoded axis and what the descriptor says about it (set once per device)."""
+
+    name: str  # "dx", "dy", "wheel", "hwheel", "x", "y", or "dial0", "dial1", ...
+    relative: bool
+    logical_min: int
+    logical_max: int
+    wrap: bool = False  # HID Main item Wrap flag: the value rolls over at the logical range
+    physical_min: int = 0
+    physical_max: int = 0
+    resolution_multiplier: int = 1  # high-resolution wheels: units per detent
+
+
+@dataclass(frozen=True, slots=True)
+class PointerReport:
+    """One decoded input report.  ``None`` means the device has no such field.
+
+    ``dx``/``dy``/``wheel``/``hwheel`` are relative counts (the wheels in the units
+    the descriptor declares); ``x``/``y`` are absolute logical values; ``dials``
+    are further encoder values (relative or absolute, see the device's AxisInfo).
+    ``buttons`` is the sorted tuple of pressed button numbers (HID Button usage, 1-based).
+    """
+
+    t_us: int
+    device: int = 0
+    buttons: tuple[int, ...] = ()
+    dx: int | None = None
+    dy: int | None = None
+    wheel: int | None = None
+    hwheel: int | None = None
+    x: int | None = None
+    y: int | None = None
+    dials: tuple[int, ...] = field(default=())
+
+
+@dataclass(frozen=True, slots=True)
+class Orientation:
+    """What the pointer stage publishes: one device's orientation at one instant.
+
+    ``q`` is a unit quaternion ``(w, x, y, z)`` in the view frame (x right, y up,
+    z toward the viewer).  ``arc`` is the rubber-band arc ``(p0, p1)`` of the drag
+    in progress (ball points), ``axis`` the constraint axis in effect (view frame),
+    both ``None`` when not dragging / unconstrained.
+    """
+
+    t_us: int
+    device: str
+    q: tuple[float, float, float, float]
+    dragging: bool = False
+    arc: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    axis: tuple[float, float, float] | None = None
