@@ -1,0 +1,59 @@
+"""Where the daemon's socket and state file live, found the same way by server and clients.
+
+Rules (the XDG Base Directory spec, as every desktop daemon reads it):
+
+* socket: ``$ARCBALL_HID_SOCKET`` if set and non-empty, else
+  ``$XDG_RUNTIME_DIR/arcball-hid.sock``, else a per-user directory under the
+  system temp dir (``/tmp/arcball-hid-$UID/arcball-hid.sock``) that the server
+  creates with mode 0700, so another user cannot plant a socket there first.
+* state: ``$XDG_STATE_HOME/arcball-hid/state.json``, else
+  ``~/.local/state/arcball-hid/state.json``.
+
+Both functions take the environment as an argument (default ``os.environ``) so
+tests never need to patch the process environment.  Nothing here touches the
+file system; ``ensure_private_dir`` is the one helper that does, for the server.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+SOCKET_ENV = "ARCBALL_HID_SOCKET"
+SOCKET_NAME = "arcball-hid.sock"
+STATE_DIR_NAME = "arcball-hid"
+STATE_NAME = "state.json"
+
+
+def _uid() -> int:
+    getuid = getattr(os, "getuid", None)
+    return getuid() if getuid is not None else 0
+
+
+def default_socket_path(environ: Mapping[str, str] | None = None) -> Path:
+    """The Unix socket path a server binds and a client connects to, by default."""
+    env = os.environ if environ is None else environ
+    explicit = env.get(SOCKET_ENV, "")
+    if explicit:
+        return Path(explicit)
+    runtime = env.get("XDG_RUNTIME_DIR", "")
+    if runtime:
+        return Path(runtime) / SOCKET_NAME
+    return Path(tempfile.gettempdir()) / f"arcball-hid-{_uid()}" / SOCKET_NAME
+
+
+def default_state_path(environ: Mapping[str, str] | None = None) -> Path:
+    """The state file holding each device's last orientation, by default."""
+    env = os.environ if environ is None else environ
+    state_home = env.get("XDG_STATE_HOME", "")
+    base = Path(state_home) if state_home else Path(env.get("HOME") or Path.home()) / ".local" / "state"
+    return base / STATE_DIR_NAME / STATE_NAME
+
+
+def ensure_private_dir(path: Path) -> None:
+    """Create ``path``'s parent if missing (mode 0700).  Raises OSError if it cannot."""
+    parent = path.parent
+    if not parent.exists():
+        parent.mkdir(mode=0o700, parents=True, exist_ok=True)

@@ -1,0 +1,621 @@
+"""The socket protocol, sans-I/O: newline-delimited JSON, one object a line.
+
+The protocol is documented for users in ``docs/protocol.md``; this module is
+its one implementation, shared by the server and the client.  It never touches
+a socket, a clock or an event loop (as h11 and websockets): bytes in, events
+out; messages in, bytes out.
+
+Call order, for either side::
+
+    conn = ServerConnection(max_line_bytes=65536)   # or ClientConnection()
+    conn.receive_data(chunk)        # every chunk read from the socket
+    for event in conn.events_received(): ...        # or conn.next_event() until None
+    conn.send(message)              # queue a reply
+    sock.write(conn.data_to_send())
+
+Rules:
+
+* Every line is a JSON object.  A line that is not (bad UTF-8, bad JSON, a
+  ``NaN``, a non-object, a command with bad arguments) becomes an ``BadRequest``
+  event (server side) or ``BadMessage`` event (client side); nothing raises,
+  and the following lines parse normally.
+* A line longer than ``max_line_bytes`` (newline excluded) is a security limit,
+  not a parse error: it produces one ``LineTooLong`` event and the connection
+  is ``closed``; later data is ignored.  The I/O layer replies and hangs up.
+* Commands carry ``"cmd"`` and an optional ``"id"`` (any JSON scalar) that the
+  reply echoes.  Unknown keys are ignored, so clients may send newer options.
+* Quaternions are ``[w, x, y, z]``, unit length, in the view frame (x right,
+  y up, z toward the viewer).  ``set`` input is validated here: four finite
+  numbers, not all zero, normalized before it reaches the daemon, so no NaN can
+  be injected through the socket.
+"""
+
+from __future__ import annotations
+
+import abc
+import json
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Union
+
+from arcball_hid.reports import Orientation
+
+PROTOCOL_VERSION = 1
+DEFAULT_MAX_LINE_BYTES = 65536
+
+Id = Union[str, int, float, bool, None]
+
+# Error codes (the "error" field of an error message).  Stable: clients switch on them.
+BAD_JSON = "bad_json"
+BAD_REQUEST = "bad_request"
+UNKNOWN_CMD = "unknown_cmd"
+UNKNOWN_DEVICE = "unknown_device"
+LINE_TOO_LONG = "line_too_long"
+NOT_CONNECTED = "not_connected"
+
+
+def _reject_constant(name: str) -> float:
+    # json.loads accepts NaN/Infinity by default; the protocol does not.
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def _loads(line: bytes) -> Any:
+    return json.loads(line.decode("utf-8"), parse_constant=_reject_constant)
+
+
+def encode(obj: dict[str, Any]) -> bytes:
+    """One JSON object as one compact line (raises ValueError on NaN/inf: a bug upstream)."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode("utf-8") + b"\n"
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_scalar_id(value: Any) -> bool:
+    return value is None or isinstance(value, (str, int, float, bool))
+
+
+def validate_quaternion(value: Any) -> tuple[float, float, float, float]:
+    """``[w, x, y, z]`` -> a unit quaternion.  Raises ValueError saying what is wrong."""
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        raise ValueError("q must be a list of 4 numbers [w, x, y, z]")
+    if not all(_is_number(c) for c in value):
+        raise ValueError("q must hold numbers only")
+    comps = [float(c) for c in value]
+    if not all(math.isfinite(c) for c in comps):
+        raise ValueError("q must be finite")
+    norm = math.sqrt(sum(c * c for c in comps))
+    if not norm > 1e-12 or not math.isfinite(norm):
+        raise ValueError("q must not be zero")
+    w, x, y, z = (c / norm for c in comps)
+    return (w, x, y, z)
+
+
+# ---------------------------------------------------------------------------
+# Client -> server: commands
+# ---------------------------------------------------------------------------
+
+
+def _opt_device(data: dict[str, Any]) -> str | None:
+    device = data.get("device")
+    if device is not None and not isinstance(device, str):
+        raise ValueError("device must be a string")
+    return device
+
+
+@dataclass(frozen=True, slots=True)
+class Subscribe:
+    """Start (or change) the orientation stream: ``devices`` None = all; ``rate`` max Hz, None = every update."""
+
+    CMD: ClassVar[str] = "subscribe"
+    devices: tuple[str, ...] | None = None
+    rate: float | None = None
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Subscribe:
+        devices = data.get("devices")
+        if isinstance(devices, str):
+            devices = (devices,)
+        elif devices is not None:
+            if not isinstance(devices, list) or not all(isinstance(d, str) for d in devices):
+                raise ValueError("devices must be a list of device names")
+            devices = tuple(devices)
+        rate = data.get("rate")
+        if rate is not None:
+            if not _is_number(rate) or not math.isfinite(rate) or rate <= 0:
+                raise ValueError("rate must be a positive number of Hz")
+            rate = float(rate)
+        return cls(devices=devices, rate=rate, id=data.get("id"))
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"cmd": self.CMD}
+        if self.devices is not None:
+            out["devices"] = list(self.devices)
+        if self.rate is not None:
+            out["rate"] = self.rate
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class _DeviceCommand:
+    """Base of the commands whose only argument is an optional device name."""
+
+    CMD: ClassVar[str] = ""
+    device: str | None = None
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]):  # type: ignore[no-untyped-def]
+        return cls(device=_opt_device(data), id=data.get("id"))
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"cmd": self.CMD}
+        if self.device is not None:
+            out["device"] = self.device
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Unsubscribe:
+    CMD: ClassVar[str] = "unsubscribe"
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Unsubscribe:
+        return cls(id=data.get("id"))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"cmd": self.CMD} if self.id is None else {"cmd": self.CMD, "id": self.id}
+
+
+@dataclass(frozen=True, slots=True)
+class Get(_DeviceCommand):
+    """Answer one orientation message (of ``device``, default: the first device)."""
+
+    CMD: ClassVar[str] = "get"
+
+
+@dataclass(frozen=True, slots=True)
+class Reset(_DeviceCommand):
+    """Set the device back to the identity orientation."""
+
+    CMD: ClassVar[str] = "reset"
+
+
+@dataclass(frozen=True, slots=True)
+class Set:
+    """Set a device's orientation; ``q`` is validated and normalized by ``from_json``."""
+
+    CMD: ClassVar[str] = "set"
+    q: tuple[float, float, float, float]
+    device: str | None = None
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Set:
+        return cls(q=validate_quaternion(data.get("q")), device=_opt_device(data), id=data.get("id"))
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"cmd": self.CMD, "q": list(self.q)}
+        if self.device is not None:
+            out["device"] = self.device
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Status:
+    CMD: ClassVar[str] = "status"
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Status:
+        return cls(id=data.get("id"))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"cmd": self.CMD} if self.id is None else {"cmd": self.CMD, "id": self.id}
+
+
+@dataclass(frozen=True, slots=True)
+class Ping:
+    CMD: ClassVar[str] = "ping"
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Ping:
+        return cls(id=data.get("id"))
+
+    def to_json(self) -> dict[str, Any]:
+        return {"cmd": self.CMD} if self.id is None else {"cmd": self.CMD, "id": self.id}
+
+
+Command = Union[Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping]
+COMMANDS: dict[str, Any] = {c.CMD: c for c in (Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping)}
+
+
+def command_from_json(data: Any) -> Command:
+    """A decoded JSON value -> a command.  Raises ``RequestError`` with the code and the id."""
+    if not isinstance(data, dict):
+        raise RequestError(BAD_REQUEST, "a command must be a JSON object", None)
+    ident = data.get("id")
+    if not _is_scalar_id(ident):
+        raise RequestError(BAD_REQUEST, "id must be a string, number, boolean or null", None)
+    cmd = data.get("cmd")
+    if not isinstance(cmd, str):
+        raise RequestError(BAD_REQUEST, 'a command needs a "cmd" string', ident)
+    cls = COMMANDS.get(cmd)
+    if cls is None:
+        known = ", ".join(COMMANDS)
+        raise RequestError(UNKNOWN_CMD, f"unknown cmd {cmd!r} (known: {known})", ident)
+    try:
+        return cls.from_json(data)
+    except ValueError as exc:
+        raise RequestError(BAD_REQUEST, f"{cmd}: {exc}", ident) from None
+
+
+class RequestError(ValueError):
+    """Internal to the parsers: why a line is not a valid command.  Never leaves this module."""
+
+    def __init__(self, code: str, message: str, id: Id) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.id = id
+
+
+# ---------------------------------------------------------------------------
+# Server -> client: messages
+# ---------------------------------------------------------------------------
+
+
+def _point(value: Any) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3 or not all(_is_number(c) for c in value):
+        raise ValueError("a point must be 3 numbers")
+    return (float(value[0]), float(value[1]), float(value[2]))
+
+
+@dataclass(frozen=True, slots=True)
+class Hello:
+    """First line the server sends on every connection."""
+
+    TYPE: ClassVar[str] = "hello"
+    protocol: int = PROTOCOL_VERSION
+    server: str = "arcball-hid"
+    version: str = ""
+    devices: tuple[str, ...] = ()
+    max_line_bytes: int = DEFAULT_MAX_LINE_BYTES
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "type": self.TYPE,
+            "protocol": self.protocol,
+            "server": self.server,
+            "version": self.version,
+            "devices": list(self.devices),
+            "max_line_bytes": self.max_line_bytes,
+            "q_order": "wxyz",
+            "frame": "x right, y up, z toward viewer",
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Hello:
+        protocol = data.get("protocol")
+        if not isinstance(protocol, int):
+            raise ValueError("hello without an integer protocol")
+        devices = data.get("devices", [])
+        if not isinstance(devices, list):
+            raise ValueError("hello devices must be a list")
+        return cls(
+            protocol=protocol,
+            server=str(data.get("server", "")),
+            version=str(data.get("version", "")),
+            devices=tuple(str(d) for d in devices),
+            max_line_bytes=int(data.get("max_line_bytes", DEFAULT_MAX_LINE_BYTES)),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class OrientationMessage:
+    """One device's orientation: the stream element and the reply to get/set/reset.
+
+    ``seq`` counts the orientations the daemon published for this device (a
+    conflated or rate-limited subscriber sees gaps); ``t`` is the device's own
+    time of the report that produced it, in seconds.
+    """
+
+    TYPE: ClassVar[str] = "orientation"
+    device: str
+    seq: int
+    t: float
+    q: tuple[float, float, float, float]
+    dragging: bool = False
+    arc: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    axis: tuple[float, float, float] | None = None
+    id: Id = None
+
+    @classmethod
+    def from_orientation(cls, o: Orientation, seq: int, id: Id = None) -> OrientationMessage:
+        return cls(device=o.device, seq=seq, t=o.t_us / 1e6, q=o.q, dragging=o.dragging, arc=o.arc, axis=o.axis, id=id)
+
+    def to_orientation(self) -> Orientation:
+        return Orientation(
+            t_us=round(self.t * 1e6), device=self.device, q=self.q, dragging=self.dragging, arc=self.arc, axis=self.axis
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "type": self.TYPE,
+            "device": self.device,
+            "seq": self.seq,
+            "t": self.t,
+            "q": list(self.q),
+            "dragging": self.dragging,
+            "arc": [list(self.arc[0]), list(self.arc[1])] if self.arc is not None else None,
+            "axis": list(self.axis) if self.axis is not None else None,
+        }
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> OrientationMessage:
+        device, seq, t = data.get("device"), data.get("seq"), data.get("t")
+        if not isinstance(device, str) or not isinstance(seq, int) or not _is_number(t):
+            raise ValueError("orientation needs device (str), seq (int) and t (number)")
+        q = data.get("q")
+        if not isinstance(q, list) or len(q) != 4 or not all(_is_number(c) for c in q):
+            raise ValueError("orientation q must be 4 numbers")
+        arc = data.get("arc")
+        if arc is not None:
+            if not isinstance(arc, list) or len(arc) != 2:
+                raise ValueError("orientation arc must be two points")
+            arc = (_point(arc[0]), _point(arc[1]))
+        axis = data.get("axis")
+        return cls(
+            device=device,
+            seq=seq,
+            t=float(t),
+            q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            dragging=bool(data.get("dragging", False)),
+            arc=arc,
+            axis=_point(axis) if axis is not None else None,
+            id=data.get("id"),
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class StatusMessage:
+    """Reply to ``status``: ``body`` holds devices, subscribers, uptime (see docs/protocol.md)."""
+
+    TYPE: ClassVar[str] = "status"
+    body: dict[str, Any] = field(default_factory=dict)
+    id: Id = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.TYPE, **self.body}
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> StatusMessage:
+        body = {k: v for k, v in data.items() if k not in ("type", "id")}
+        return cls(body=body, id=data.get("id"))
+
+
+@dataclass(frozen=True, slots=True)
+class Ok:
+    """Acknowledges a command that has no other reply (subscribe, unsubscribe, ping)."""
+
+    TYPE: ClassVar[str] = "ok"
+    cmd: str
+    devices: tuple[str, ...] = ()
+    id: Id = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.TYPE, "cmd": self.cmd, "devices": list(self.devices)}
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Ok:
+        devices = data.get("devices", [])
+        return cls(cmd=str(data.get("cmd", "")), devices=tuple(str(d) for d in devices or ()), id=data.get("id"))
+
+
+@dataclass(frozen=True, slots=True)
+class Error:
+    """The reply to a line the server could not act on; the connection stays open (except line_too_long)."""
+
+    TYPE: ClassVar[str] = "error"
+    error: str
+    message: str
+    id: Id = None
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"type": self.TYPE, "error": self.error, "message": self.message}
+        if self.id is not None:
+            out["id"] = self.id
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Error:
+        return cls(error=str(data.get("error", "")), message=str(data.get("message", "")), id=data.get("id"))
+
+
+Message = Union[Hello, OrientationMessage, StatusMessage, Ok, Error]
+MESSAGES: dict[str, Any] = {m.TYPE: m for m in (Hello, OrientationMessage, StatusMessage, Ok, Error)}
+
+
+# ---------------------------------------------------------------------------
+# Events that are not messages
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class BadRequest:
+    """Server side: a line that is not a valid command.  Reply with ``to_error()``; keep the connection."""
+
+    error: str
+    message: str
+    id: Id = None
+
+    def to_error(self) -> Error:
+        return Error(self.error, self.message, self.id)
+
+
+@dataclass(frozen=True, slots=True)
+class BadMessage:
+    """Client side: a line from the server that is not a valid message (counted, skipped)."""
+
+    message: str
+    line: bytes = b""
+
+
+@dataclass(frozen=True, slots=True)
+class UnknownMessage:
+    """Client side: a well-formed message of a type this client does not know (newer server)."""
+
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class LineTooLong:
+    """Either side: the peer sent a line over the limit; the connection is now closed."""
+
+    limit: int
+
+
+# ---------------------------------------------------------------------------
+# The connection objects
+# ---------------------------------------------------------------------------
+
+
+class _LineConnection(abc.ABC):
+    """Shared buffering: split lines, enforce the limit, queue events and output."""
+
+    def __init__(self, max_line_bytes: int = DEFAULT_MAX_LINE_BYTES) -> None:
+        if max_line_bytes <= 0:
+            raise ValueError("max_line_bytes must be positive")
+        self.max_line_bytes = max_line_bytes
+        self.closed = False
+        self.counters: dict[str, int] = {"lines": 0, "bad": 0}
+        self._buffer = bytearray()
+        self._scanned = 0
+        self._events: deque[Any] = deque()
+        self._out: list[bytes] = []
+
+    def receive_data(self, data: bytes) -> None:
+        """Feed bytes read from the peer.  Never raises; results come out of the event methods."""
+        if self.closed or not data:
+            return
+        buf = self._buffer
+        buf += data
+        while True:
+            # Search only the bytes not searched before, so a long line fed in
+            # small chunks costs linear time.
+            nl = buf.find(b"\n", self._scanned)
+            if nl < 0:
+                self._scanned = len(buf)
+                if len(buf) > self.max_line_bytes:
+                    self._too_long()
+                return
+            if nl > self.max_line_bytes:
+                self._too_long()
+                return
+            line = bytes(buf[:nl])
+            del buf[: nl + 1]
+            self._scanned = 0
+            if line.strip():
+                self.counters["lines"] += 1
+                self._events.append(self._parse_line(line))
+
+    def _too_long(self) -> None:
+        self.closed = True
+        self._buffer.clear()
+        self._scanned = 0
+        self._events.append(LineTooLong(self.max_line_bytes))
+
+    @abc.abstractmethod
+    def _parse_line(self, line: bytes) -> Any:
+        """One complete line (no newline) -> one event."""
+
+    def next_event(self) -> Any | None:
+        """The next event, or None when more data is needed."""
+        return self._events.popleft() if self._events else None
+
+    def events_received(self) -> list[Any]:
+        """All events parsed so far, in order (and forget them)."""
+        events = list(self._events)
+        self._events.clear()
+        return events
+
+    def send_raw(self, line: bytes) -> None:
+        """Queue an already encoded line (the server encodes a broadcast once for every client)."""
+        self._out.append(line)
+
+    def data_to_send(self) -> bytes:
+        """Everything queued by send()/send_raw(), to be written to the socket now."""
+        if not self._out:
+            return b""
+        data = b"".join(self._out)
+        self._out.clear()
+        return data
+
+
+class ServerConnection(_LineConnection):
+    """The server's side of one client connection.
+
+    Events: a command dataclass (``Subscribe``, ``Get``, ...), ``BadRequest``
+    (reply with its ``to_error()``), or ``LineTooLong`` (send the error, then close).
+    """
+
+    def _parse_line(self, line: bytes) -> Command | BadRequest:
+        try:
+            data = _loads(line)
+        except (ValueError, UnicodeDecodeError) as exc:
+            self.counters["bad"] += 1
+            return BadRequest(BAD_JSON, f"not a JSON line: {exc}")
+        try:
+            return command_from_json(data)
+        except RequestError as exc:
+            self.counters["bad"] += 1
+            return BadRequest(exc.code, exc.message, exc.id)
+
+    def send(self, message: Message) -> None:
+        self._out.append(encode(message.to_json()))
+
+
+class ClientConnection(_LineConnection):
+    """The client's side.  Events: messages (``Hello``, ``OrientationMessage``, ...),
+    ``UnknownMessage``, ``BadMessage`` or ``LineTooLong``."""
+
+    def _parse_line(self, line: bytes) -> Message | BadMessage | UnknownMessage:
+        try:
+            data = _loads(line)
+        except (ValueError, UnicodeDecodeError) as exc:
+            self.counters["bad"] += 1
+            return BadMessage(f"not a JSON line: {exc}", line)
+        if not isinstance(data, dict) or not isinstance(data.get("type"), str):
+            self.counters["bad"] += 1
+            return BadMessage('a message must be an object with a "type"', line)
+        cls = MESSAGES.get(data["type"])
+        if cls is None:
+            return UnknownMessage(data)
+        try:
+            return cls.from_json(data)
+        except (ValueError, TypeError) as exc:
+            self.counters["bad"] += 1
+            return BadMessage(f"{data['type']}: {exc}", line)
+
+    def send(self, command: Command) -> None:
+        self._out.append(encode(command.to_json()))

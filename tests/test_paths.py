@@ -1,0 +1,35 @@
+"""Socket and state path resolution (XDG rules), with the environment as an argument."""
+
+from pathlib import Path
+
+from arcball_hid.paths import default_socket_path, default_state_path, ensure_private_dir
+
+
+def test_socket_env_wins():
+    env = {"ARCBALL_HID_SOCKET": "/x/y.sock", "XDG_RUNTIME_DIR": "/run/user/1000"}
+    assert default_socket_path(env) == Path("/x/y.sock")
+
+
+def test_socket_runtime_dir():
+    assert default_socket_path({"XDG_RUNTIME_DIR": "/run/user/7"}) == Path("/run/user/7/arcball-hid.sock")
+    assert default_socket_path({"ARCBALL_HID_SOCKET": "", "XDG_RUNTIME_DIR": "/r"}) == Path("/r/arcball-hid.sock")
+
+
+def test_socket_fallback_is_per_user():
+    import os
+
+    path = default_socket_path({})
+    assert path.name == "arcball-hid.sock"
+    assert path.parent.name == f"arcball-hid-{os.getuid()}"
+
+
+def test_state_paths():
+    assert default_state_path({"XDG_STATE_HOME": "/s"}) == Path("/s/arcball-hid/state.json")
+    assert default_state_path({"HOME": "/home/u"}) == Path("/home/u/.local/state/arcball-hid/state.json")
+
+
+def test_ensure_private_dir(tmp_path):
+    target = tmp_path / "a" / "b" / "s.sock"
+    ensure_private_dir(target)
+    assert target.parent.is_dir()
+    assert (target.parent.stat().st_mode & 0o777) == 0o700

@@ -1,0 +1,207 @@
+"""The sans-I/O socket protocol: bytes in, events out, round trips, limits, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from arcball_hid import wire
+from arcball_hid.reports import Orientation
+
+
+def feed(conn, data: bytes) -> list:
+    conn.receive_data(data)
+    return conn.events_received()
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        wire.Subscribe(),
+        wire.Subscribe(devices=("left", "right"), rate=60.0, id=7),
+        wire.Unsubscribe(id="u"),
+        wire.Get(),
+        wire.Get(device="left", id=1),
+        wire.Set(q=(1.0, 0.0, 0.0, 0.0), device="left", id="x"),
+        wire.Reset(device="right"),
+        wire.Status(id=3),
+        wire.Ping(),
+    ],
+)
+def test_command_round_trip_through_both_connections(command):
+    client = wire.ClientConnection()
+    server = wire.ServerConnection()
+    client.send(command)
+    data = client.data_to_send()
+    assert data.endswith(b"\n") and data.count(b"\n") == 1
+    assert feed(server, data) == [command]
+
+
+@pytest.mark.parametrize(
+    "message",
+    [
+        wire.Hello(devices=("sim",), version="0.1.0"),
+        wire.OrientationMessage("sim", 4, 1.25, (1.0, 0.0, 0.0, 0.0)),
+        wire.OrientationMessage(
+            "left", 9, 0.5, (0.5, 0.5, 0.5, 0.5), dragging=True,
+            arc=((0.0, 0.0, 1.0), (0.6, 0.0, 0.8)), axis=(0.0, 1.0, 0.0), id="g",
+        ),
+        wire.StatusMessage({"uptime": 3.5, "devices": [{"name": "sim"}]}, id=2),
+        wire.Ok("subscribe", ("sim",), id=1),
+        wire.Error(wire.UNKNOWN_CMD, "nope", id=5),
+    ],
+)
+def test_message_round_trip(message):
+    server = wire.ServerConnection()
+    client = wire.ClientConnection()
+    server.send(message)
+    assert feed(client, server.data_to_send()) == [message]
+
+
+def test_orientation_message_from_and_to_orientation():
+    o = Orientation(t_us=1_234_567, device="sim", q=(0.0, 1.0, 0.0, 0.0), dragging=True, axis=(1.0, 0.0, 0.0))
+    msg = wire.OrientationMessage.from_orientation(o, seq=12)
+    assert msg.t == pytest.approx(1.234567)
+    assert msg.to_orientation() == o
+    line = json.loads(wire.encode(msg.to_json()))
+    assert line["type"] == "orientation" and line["device"] == "sim" and line["q"] == [0.0, 1.0, 0.0, 0.0]
+    assert line["arc"] is None and line["axis"] == [1.0, 0.0, 0.0]
+
+
+def test_hello_states_order_and_frame():
+    line = json.loads(wire.encode(wire.Hello(devices=("a",)).to_json()))
+    assert line["type"] == "hello" and line["protocol"] == wire.PROTOCOL_VERSION == 1
+    assert line["q_order"] == "wxyz" and "z toward viewer" in line["frame"]
+
+
+def test_lines_split_across_chunks_and_several_in_one_chunk():
+    server = wire.ServerConnection()
+    data = b'{"cmd":"get","id":1}\n{"cmd":"status"}\n\n{"cmd":"ping","id":"p"}\n'
+    events = []
+    for i in range(len(data)):  # one byte at a time
+        server.receive_data(data[i : i + 1])
+        ev = server.next_event()
+        while ev is not None:
+            events.append(ev)
+            ev = server.next_event()
+    assert events == [wire.Get(id=1), wire.Status(), wire.Ping(id="p")]
+    assert feed(server, data) == events
+
+
+@pytest.mark.parametrize(
+    ("line", "code", "ident"),
+    [
+        (b"not json", wire.BAD_JSON, None),
+        (b"\xff\xfe", wire.BAD_JSON, None),
+        (b"[1, 2]", wire.BAD_REQUEST, None),
+        (b'{"id": 4}', wire.BAD_REQUEST, 4),
+        (b'{"cmd": 3}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "fly", "id": "f"}', wire.UNKNOWN_CMD, "f"),
+        (b'{"cmd": "get", "id": [1]}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "get", "device": 5, "id": 1}', wire.BAD_REQUEST, 1),
+        (b'{"cmd": "subscribe", "rate": -1, "id": 2}', wire.BAD_REQUEST, 2),
+        (b'{"cmd": "subscribe", "devices": [1]}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "set", "id": 9}', wire.BAD_REQUEST, 9),
+        (b'{"cmd": "set", "q": [0, 0, 0, 0]}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "set", "q": [NaN, 0, 0, 1]}', wire.BAD_JSON, None),
+        (b'{"cmd": "set", "q": [Infinity, 0, 0, 1]}', wire.BAD_JSON, None),
+        (b'{"cmd": "set", "q": [1e400, 0, 0, 1]}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "set", "q": [1, 0, 0]}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "set", "q": [true, 0, 0, 0]}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "set", "q": "1,0,0,0"}', wire.BAD_REQUEST, None),
+    ],
+)
+def test_malformed_lines_become_bad_request_and_parsing_continues(line, code, ident):
+    server = wire.ServerConnection()
+    events = feed(server, line + b'\n{"cmd":"status","id":"after"}\n')
+    assert len(events) == 2
+    bad, after = events
+    assert isinstance(bad, wire.BadRequest) and bad.error == code and bad.id == ident
+    assert bad.to_error() == wire.Error(code, bad.message, ident)
+    assert after == wire.Status(id="after")
+    assert server.counters == {"lines": 2, "bad": 1}
+    assert not server.closed
+
+
+def test_set_normalizes():
+    (cmd,) = feed(wire.ServerConnection(), b'{"cmd":"set","q":[2,0,0,0]}\n')
+    assert cmd == wire.Set(q=(1.0, 0.0, 0.0, 0.0))
+    (cmd,) = feed(wire.ServerConnection(), b'{"cmd":"set","q":[1,1,1,1]}\n')
+    assert cmd.q == pytest.approx((0.5, 0.5, 0.5, 0.5))
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=4, max_size=4))
+def test_validate_quaternion_never_returns_non_unit_or_nan(q):
+    try:
+        out = wire.validate_quaternion(q)
+    except ValueError:
+        return
+    assert all(math.isfinite(c) for c in out)
+    assert math.isclose(math.fsum(c * c for c in out), 1.0, rel_tol=1e-9)
+
+
+def test_line_at_limit_passes_and_over_limit_closes():
+    limit = 64
+    ok = b'{"cmd":"get","device":"' + b"a" * (limit - 25) + b'"}'
+    assert len(ok) == limit  # exactly the limit
+    server = wire.ServerConnection(max_line_bytes=limit)
+    (event,) = feed(server, ok + b"\n")
+    assert isinstance(event, wire.Get)
+
+    server = wire.ServerConnection(max_line_bytes=limit)
+    events = feed(server, b"x" * (limit + 1) + b"\n" + b'{"cmd":"status"}\n')
+    assert events == [wire.LineTooLong(limit)]
+    assert server.closed
+    assert feed(server, b'{"cmd":"status"}\n') == []
+
+
+def test_over_limit_without_newline_closes_early():
+    server = wire.ServerConnection(max_line_bytes=100)
+    for _ in range(10):
+        server.receive_data(b"y" * 20)
+    assert server.events_received() == [wire.LineTooLong(100)]
+    assert server.closed
+
+
+def test_client_side_bad_and_unknown_messages():
+    client = wire.ClientConnection()
+    events = feed(
+        client,
+        b'garbage\n{"no":"type"}\n{"type":"future","x":1}\n{"type":"orientation","device":"d"}\n'
+        b'{"type":"ok","cmd":"ping"}\n',
+    )
+    assert isinstance(events[0], wire.BadMessage) and events[0].line == b"garbage"
+    assert isinstance(events[1], wire.BadMessage)
+    assert events[2] == wire.UnknownMessage({"type": "future", "x": 1})
+    assert isinstance(events[3], wire.BadMessage)
+    assert events[4] == wire.Ok("ping")
+    assert client.counters["bad"] == 3
+
+
+def test_encode_refuses_nan():
+    with pytest.raises(ValueError):
+        wire.encode({"q": [float("nan")]})
+
+
+def test_send_raw_and_data_to_send_drains():
+    server = wire.ServerConnection()
+    assert server.data_to_send() == b""
+    server.send_raw(b'{"type":"ok","cmd":"ping","devices":[]}\n')
+    server.send(wire.Ok("ping"))
+    data = server.data_to_send()
+    assert data.count(b"\n") == 2
+    assert server.data_to_send() == b""
+
+
+def test_module_does_not_import_asyncio():
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(wire))
+    names = {a.name for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)) for a in n.names}
+    modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert "asyncio" not in names and "asyncio" not in modules
