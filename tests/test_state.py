@@ -1,0 +1,99 @@
+"""The state file: round trip, atomic replace, interval, and corrupt files never crash."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+
+import pytest
+
+from arcball_hid.state import StateFile, decode_state, encode_state, write_atomic
+
+
+def test_encode_decode_round_trip():
+    data = {"left": (1.0, 0.0, 0.0, 0.0), "right": (0.5, 0.5, 0.5, 0.5)}
+    assert decode_state(encode_state(data)) == data
+
+
+def test_decode_normalizes_and_skips_bad_entries(caplog):
+    raw = json.dumps(
+        {"version": 1, "devices": {"a": {"q": [2, 0, 0, 0]}, "b": {"q": [0, 0, 0, 0]}, "c": 5, "d": {"q": "x"}}}
+    ).encode()
+    with caplog.at_level(logging.WARNING, logger="arcball_hid.state"):
+        assert decode_state(raw) == {"a": (1.0, 0.0, 0.0, 0.0)}
+    assert sum("ignored" in r.getMessage() for r in caplog.records) == 3
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"", b"{", b"\xff\xff", b"[]", b'{"version": 2, "devices": {}}', b'{"version": 1}',
+     b'{"version": 1, "devices": {"a": {"q": [NaN, 0, 0, 1]}}}'],
+)
+def test_corrupt_file_is_logged_and_ignored(tmp_path, caplog, content):
+    path = tmp_path / "state.json"
+    path.write_bytes(content)
+    state = StateFile(path)
+    with caplog.at_level(logging.WARNING, logger="arcball_hid.state"):
+        assert state.load() == {}
+    assert caplog.records, "a corrupt file must be logged"
+
+
+def test_missing_file_and_unreadable_path(tmp_path):
+    assert StateFile(tmp_path / "none.json").load() == {}
+    (tmp_path / "dir.json").mkdir()
+    assert StateFile(tmp_path / "dir.json").load() == {}
+
+
+def test_write_atomic_replaces_and_leaves_no_temp(tmp_path):
+    path = tmp_path / "sub" / "state.json"
+    write_atomic(path, b"one")
+    write_atomic(path, b"two")
+    assert path.read_bytes() == b"two"
+    assert sorted(p.name for p in path.parent.iterdir()) == ["state.json"]
+    assert (path.stat().st_mode & 0o777) == 0o600
+
+
+def test_interval_and_dirty_tracking(tmp_path):
+    state = StateFile(tmp_path / "s.json", interval_ms=100)
+    assert not state.due(0)
+    state.update("sim", (1.0, 0.0, 0.0, 0.0))
+    assert state.due(0)
+    assert state.write(state.snapshot())
+    state.written(0)
+    assert not state.due(1_000_000)
+    state.update("sim", (0.0, 1.0, 0.0, 0.0))
+    assert not state.due(99_000_000)
+    assert state.due(100_000_000)
+    state.update("sim", (0.0, 1.0, 0.0, 0.0))  # unchanged value after snapshot: still due from before
+    data = state.snapshot()
+    assert not state.due(500_000_000)
+    state.write(data)
+    again = StateFile(tmp_path / "s.json")
+    assert again.load() == {"sim": (0.0, 1.0, 0.0, 0.0)}
+    assert state.counters["writes"] == 2
+
+
+def test_flush_writes_only_when_dirty(tmp_path):
+    path = tmp_path / "s.json"
+    state = StateFile(path)
+    assert state.flush(0) and not path.exists()
+    state.update("d", (0.0, 0.0, 1.0, 0.0))
+    assert state.flush(0)
+    assert StateFile(path).load() == {"d": (0.0, 0.0, 1.0, 0.0)}
+
+
+def test_write_error_is_counted_not_raised(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    state = StateFile(blocker / "state.json")  # parent is a regular file
+    state.update("d", (1.0, 0.0, 0.0, 0.0))
+    assert state.write(state.snapshot()) is False
+    assert state.counters["write_errors"] == 1 and state.dirty
+
+
+def test_leftover_temp_file_does_not_confuse_load(tmp_path):
+    path = tmp_path / "state.json"
+    write_atomic(path, encode_state({"a": (1.0, 0.0, 0.0, 0.0)}))
+    (tmp_path / f".state.json.{os.getpid() + 1}.tmp").write_bytes(b'{"torn')
+    assert StateFile(path).load() == {"a": (1.0, 0.0, 0.0, 0.0)}
