@@ -1,0 +1,913 @@
+"""Shoemake's Arcball (Graphics Interface 1992), all of it, as pure math.
+
+Rules of this module (read these first):
+
+* No I/O, no clock, no global state.  Every function is a plain function of its
+  arguments; ``Arcball`` holds only the state of one controller.
+* Conventions: screen and sphere axes are x right, y up, z out of the screen
+  toward the viewer (the paper's).  A cursor dragged right turns the object's
+  front to the right.  Sphere points are 3-tuples of floats; quaternions are
+  ``(w, x, y, z)`` tuples of floats (``w`` = cos(angle/2)).  Screen positions
+  from a y-down window system must be flipped (``y_up = height - y_down``)
+  before they come here.
+* Half-length arcs: a drag from sphere point ``p0`` to ``p1`` rotates by twice
+  the arc between them, about ``cross(p0, p1)``.  ``q = [dot(p0, p1),
+  cross(p0, p1)]`` is the paper's ``p1 p0*``; ``quat_mul(q, qstart)`` applies
+  ``qstart`` first.
+* Finite input never raises and never yields NaN.  Set-up errors (a zero,
+  negative or non-finite radius, a zero axis, a zero quaternion) raise
+  ``ArcballError``, which is a ``ValueError``.  The free functions raise
+  ``ArcballError`` for a NaN cursor position; ``Arcball.begin``/``drag``
+  ignore one (a noisy device must not stop the controller).
+
+The scalar functions use plain floats and ``math`` (one drag costs about a
+microsecond); the ``*_batch`` forms do the same arithmetic in the same order on
+numpy arrays, for replaying long recordings, and agree with the scalar forms to
+rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Union
+
+import numpy as np
+
+from arcball_hid.errors import ArcballHidError
+
+__all__ = [
+    "ArcballError",
+    "Point",
+    "Quat",
+    "map_to_sphere",
+    "wrap_point",
+    "constrain_to_axis",
+    "nearest_axis",
+    "quat_from_ball_points",
+    "quat_mul",
+    "quat_normalize",
+    "quat_conjugate",
+    "quat_angle",
+    "quat_rotate",
+    "quat_to_matrix",
+    "quat_from_axis_angle",
+    "quat_to_ball_points",
+    "arc_points",
+    "constraint_arc",
+    "snap_to_detent",
+    "map_to_sphere_batch",
+    "wrap_point_batch",
+    "constrain_to_axis_batch",
+    "quat_from_ball_points_batch",
+    "quat_mul_batch",
+    "quat_normalize_batch",
+    "Arcball",
+    "VIEW_AXES",
+]
+
+Point = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+AxesSpec = Union[None, str, Sequence[Sequence[float]]]
+
+IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+VIEW_AXES: tuple[Point, Point, Point] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+# A projection shorter than this counts as "the point lies on the axis": its
+# direction would be rounding noise (~1e-16), so the paper's arbitrary choice
+# is as good and cannot overflow 1/norm.
+_ON_AXIS = 1e-12
+_INF = math.inf
+_TWO_PI = 2.0 * math.pi
+
+
+class ArcballError(ArcballHidError, ValueError):
+    """A bad set-up value (radius, centre, axis, quaternion) or a NaN cursor position."""
+
+
+# --------------------------------------------------------------------------
+# Screen to sphere
+
+
+def _far_silhouette(dx: float, dy: float) -> Point:
+    """Silhouette point in the direction (dx, dy) when squaring it overflowed.
+
+    Reached only for absurd inputs (a cursor 1e154 radii away, a subnormal
+    radius, infinite coordinates); kept out of the fast path.
+    """
+    if math.isinf(dx) or math.isinf(dy):
+        ux = math.copysign(1.0, dx) if math.isinf(dx) else 0.0
+        uy = math.copysign(1.0, dy) if math.isinf(dy) else 0.0
+    else:
+        m = max(abs(dx), abs(dy))
+        ux, uy = dx / m, dy / m
+    n = math.hypot(ux, uy)
+    return (ux / n, uy / n, 0.0)
+
+
+def map_to_sphere(x: float, y: float, center: Sequence[float], radius: float) -> Point:
+    """The paper's screen-to-sphere mapping.
+
+    Inside the circle the point is lifted onto the front hemisphere
+    (``z = sqrt(1 - r^2)``); outside it goes to the silhouette (``z = 0``) in
+    the same direction.  Raises ``ArcballError`` for a radius that is not a
+    positive finite number or a NaN position.
+    """
+    if not 0.0 < radius < _INF:
+        raise ArcballError(f"radius must be a positive finite number, got {radius!r}")
+    cx, cy = center
+    px = (x - cx) / radius
+    py = (y - cy) / radius
+    r2 = px * px + py * py
+    if r2 <= 1.0:
+        return (px, py, math.sqrt(1.0 - r2))
+    if r2 < _INF:
+        s = 1.0 / math.sqrt(r2)
+        return (px * s, py * s, 0.0)
+    if r2 == _INF:
+        return _far_silhouette(x - cx, y - cy)
+    raise ArcballError(f"cursor position must not be NaN, got ({x!r}, {y!r}) with center {center!r}")
+
+
+def wrap_point(x: float, y: float, center: Sequence[float], radius: float) -> tuple[float, float]:
+    """Wrap-around (the paper's Fig. 4): a position that left the circle re-enters opposite.
+
+    A cursor that crosses the rim at rim point ``e`` and goes on a distance
+    ``d`` re-enters at ``-e`` and has moved ``d`` inward from there.  As a
+    function of position only: along each ray from the centre the distance
+    ``s`` (in radii) is folded into ``(-1, 1]`` with period 2 and a negative
+    result lands on the opposite side.  Positions inside the circle (and on
+    the rim) are returned unchanged.
+
+    Orientation stays continuous across the jump because opposite rim points
+    give the same rotation (``q`` and ``-q``); the pointer stage applies this
+    to its virtual cursor so the rotation a drag can make is unlimited.
+    Raises like ``map_to_sphere``.  Positions so far out that the distance
+    overflows (``inf``) are returned unchanged (they map to the silhouette).
+    """
+    if not 0.0 < radius < _INF:
+        raise ArcballError(f"radius must be a positive finite number, got {radius!r}")
+    cx, cy = center
+    px = (x - cx) / radius
+    py = (y - cy) / radius
+    r2 = px * px + py * py
+    if r2 <= 1.0 or r2 == _INF:
+        return (x, y)
+    if r2 != r2:
+        raise ArcballError(f"cursor position must not be NaN, got ({x!r}, {y!r}) with center {center!r}")
+    d = math.sqrt(r2)
+    k = _fold(d) / d
+    return (cx + px * k * radius, cy + py * k * radius)
+
+
+def _fold(d: float) -> float:
+    """Fold a distance ``d > 1`` (in radii) into ``[-1, 1)``: the signed wrapped distance."""
+    return math.fmod(d + 1.0, 2.0) - 1.0
+
+
+# --------------------------------------------------------------------------
+# Constraints
+
+
+def _constrain(px: float, py: float, pz: float, ax: float, ay: float, az: float) -> Point:
+    """``constrain_to_axis`` for a unit axis, unpacked (the drag's inner step)."""
+    dot = px * ax + py * ay + pz * az
+    qx = px - ax * dot
+    qy = py - ay * dot
+    qz = pz - az * dot
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz)
+    if norm > _ON_AXIS:
+        s = 1.0 / norm
+        if qz < 0.0:
+            # Flip to the front hemisphere: the arc we draw is the front half,
+            # and the flip is the wrap effect (opposite points, same rotation).
+            s = -s
+        return (qx * s, qy * s, qz * s)
+    # The point lies on the axis: any point of the perpendicular great circle
+    # will do.  The paper tests axis.z = 1; an axis pointing away from the
+    # viewer (z = -1) has the same circle, the silhouette, so test |z| = 1.
+    h = math.sqrt(ax * ax + ay * ay)
+    if h < _ON_AXIS:
+        return (1.0, 0.0, 0.0)
+    return (-ay / h, ax / h, 0.0)
+
+
+def _unit_axis(axis: Sequence[float]) -> Point:
+    ax, ay, az = (float(c) for c in axis)
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    if not 0.0 < n < _INF:
+        raise ArcballError(f"a constraint axis must be a non-zero finite 3-vector, got {tuple(axis)!r}")
+    return (ax / n, ay / n, az / n)
+
+
+def constrain_to_axis(point: Sequence[float], axis: Sequence[float]) -> Point:
+    """Project a sphere point onto the great circle perpendicular to ``axis``.
+
+    The paper's recipe: project onto the plane through the centre
+    perpendicular to the axis, flip to the front hemisphere (``z >= 0``),
+    renormalize; a point on the axis gets an arbitrary point of that circle
+    (``(1, 0, 0)`` for an axis along ±z, else ``unit(-axis.y, axis.x, 0)``).
+    ``axis`` need not be unit; a zero axis raises ``ArcballError``.
+    """
+    ax, ay, az = _unit_axis(axis)
+    px, py, pz = point
+    return _constrain(px, py, pz, ax, ay, az)
+
+
+def nearest_axis(point: Sequence[float], axes: Sequence[Sequence[float]]) -> int:
+    """Index of the axis whose constrained point is nearest to ``point``.
+
+    Nearest = largest dot product with the free point (the paper's rule); ties
+    go to the first.  Used to pick the constraint at ``begin`` and to highlight
+    the arc a click would pick.  Raises ``ArcballError`` for no axes or a zero axis.
+    """
+    if len(axes) == 0:
+        raise ArcballError("nearest_axis needs at least one axis")
+    return _nearest(point, [_unit_axis(a) for a in axes])
+
+
+def _nearest(point: Sequence[float], unit_axes: Sequence[Point]) -> int:
+    px, py, pz = point
+    best, best_dot = 0, -_INF
+    for i, (ax, ay, az) in enumerate(unit_axes):
+        cx, cy, cz = _constrain(px, py, pz, ax, ay, az)
+        d = cx * px + cy * py + cz * pz
+        if d > best_dot:
+            best, best_dot = i, d
+    return best
+
+
+# --------------------------------------------------------------------------
+# Quaternions
+
+
+def quat_from_ball_points(p0: Sequence[float], p1: Sequence[float]) -> Quat:
+    """The rotation of a drag from ``p0`` to ``p1``: ``[dot(p0, p1), cross(p0, p1)]``.
+
+    That is the paper's ``p1 p0*``: twice the arc, about the arc's normal.  Unit
+    when both points are.  Opposite points give ``(-1, 0, 0, 0)``, the identity
+    rotation (a 360-degree turn).
+    """
+    ax, ay, az = p0
+    bx, by, bz = p1
+    return (
+        ax * bx + ay * by + az * bz,
+        ay * bz - az * by,
+        az * bx - ax * bz,
+        ax * by - ay * bx,
+    )
+
+
+def quat_mul(a: Sequence[float], b: Sequence[float]) -> Quat:
+    """Hamilton product ``a b``: the rotation ``b`` followed by ``a``.
+
+    ``quat_mul(q, qstart)`` is the paper's ``qnow <- QuatMul[q, qstart]``.
+    """
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def quat_normalize(q: Sequence[float]) -> Quat:
+    """``q`` scaled to unit length.  Raises ``ArcballError`` for a zero or non-finite ``q``."""
+    w, x, y, z = (float(c) for c in q)
+    n2 = w * w + x * x + y * y + z * z
+    if 0.0 < n2 < _INF:
+        s = 1.0 / math.sqrt(n2)
+        return (w * s, x * s, y * s, z * s)
+    n = math.hypot(w, x, y, z)  # squaring over/underflowed, or q is bad
+    if not 0.0 < n < _INF:
+        raise ArcballError(f"quaternion must be non-zero and finite, got {tuple(q)!r}")
+    return (w / n, x / n, y / n, z / n)
+
+
+def quat_conjugate(q: Sequence[float]) -> Quat:
+    """``(w, -x, -y, -z)``: the inverse rotation of a unit quaternion."""
+    w, x, y, z = q
+    return (w, -x, -y, -z)
+
+
+def quat_angle(a: Sequence[float], b: Sequence[float]) -> float:
+    """Angle in radians (``[0, pi]``) of the rotation taking orientation ``a`` to ``b``.
+
+    Sign-insensitive (``q`` and ``-q`` are one rotation) and accurate for small
+    angles (atan2 of the relative rotation's vector and scalar parts, not acos).
+    """
+    aw, ax, ay, az = quat_normalize(a)
+    bw, bx, by, bz = quat_normalize(b)
+    # r = b a*, the relative rotation.
+    rw = bw * aw + bx * ax + by * ay + bz * az
+    rx = -bw * ax + bx * aw - by * az + bz * ay
+    ry = -bw * ay + bx * az + by * aw - bz * ax
+    rz = -bw * az - bx * ay + by * ax + bz * aw
+    return 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry + rz * rz), abs(rw))
+
+
+def quat_rotate(q: Sequence[float], v: Sequence[float]) -> Point:
+    """The vector ``v`` turned by the unit quaternion ``q`` (``q v q*``)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 (q.v x v); v' = v + w t + q.v x t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
+    )
+
+
+def quat_to_matrix(q: Sequence[float]) -> tuple[Point, Point, Point]:
+    """Row-major 3x3 rotation matrix of the unit quaternion ``q`` (column i = body axis i)."""
+    w, x, y, z = q
+    return (
+        (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
+        (2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)),
+        (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)),
+    )
+
+
+def quat_from_axis_angle(axis: Sequence[float], angle: float) -> Quat:
+    """Rotation by ``angle`` radians counter-clockwise about ``axis`` (need not be unit)."""
+    ax, ay, az = _unit_axis(axis)
+    s = math.sin(0.5 * angle)
+    return (math.cos(0.5 * angle), ax * s, ay * s, az * s)
+
+
+def snap_to_detent(q: Sequence[float], detent: float) -> Quat:
+    """Angle detents: ``q``'s angle rounded to a multiple of ``detent`` radians, same axis.
+
+    The angle is measured in ``[0, 2 pi]`` about ``q``'s own vector, so a
+    constrained drag snaps about its constraint axis.  ``detent`` 0 or None
+    returns ``q`` unchanged.  A ``q`` with no axis (identity or a 360-degree
+    turn) is returned unchanged.  Choose a detent that divides 360 degrees, or
+    the snap jumps where the angle passes 360.
+    """
+    w, x, y, z = q
+    if not detent:
+        return (w, x, y, z)
+    vn = math.sqrt(x * x + y * y + z * z)
+    if vn == 0.0:
+        return (w, x, y, z)
+    theta = 2.0 * math.atan2(vn, w)
+    snapped = round(theta / detent) * detent
+    s = math.sin(0.5 * snapped) / vn
+    return (math.cos(0.5 * snapped), x * s, y * s, z * s)
+
+
+# --------------------------------------------------------------------------
+# Arcs: the rubber band, constraint circles, orientation graphing
+
+
+def quat_to_ball_points(q: Sequence[float], shorter_arc: bool = False) -> tuple[Point, Point]:
+    """Orientation graphing: a pair of sphere points whose drag gives ``q``.
+
+    The paper's recipe: ``p0`` is the rim point perpendicular to ``q``'s
+    vector (``(0, 1, 0)`` when the vector is along z), ``p1 = q p0``.  Then
+    ``quat_from_ball_points(p0, p1) == q``.  With ``shorter_arc`` and
+    ``w < 0`` the rim point is negated: the arc is shorter and gives ``-q``,
+    the same rotation.  ``q`` is normalized first (``ArcballError`` if zero).
+    """
+    w, x, y, z = quat_normalize(q)
+    s = math.sqrt(x * x + y * y)
+    if s == 0.0:
+        p0x, p0y = 0.0, 1.0
+    else:
+        p0x, p0y = -y / s, x / s
+    p1 = (w * p0x - z * p0y, w * p0y + z * p0x, x * p0y - y * p0x)
+    if shorter_arc and w < 0.0:
+        p0x, p0y = -p0x, -p0y
+    return (p0x, p0y, 0.0), p1
+
+
+def arc_points(p0: Sequence[float], p1: Sequence[float], n: int) -> list[Point]:
+    """``n + 1`` points along the great arc from ``p0`` to ``p1`` (unit points).
+
+    Built by the paper's reflection recurrence: with the first point ``p0`` and
+    the point ``1/n`` of the arc away, each next point is the one before the
+    last reflected across the last, ``p[k+1] = 2 d p[k] - p[k-1]`` with
+    ``d = dot(p0, p[1])``.  Evenly spaced; the last point is exactly ``p1``.
+    Equal points give ``n + 1`` copies; for opposite points (no unique arc)
+    the arc goes over the front of the sphere.  ``n < 1`` raises ``ArcballError``.
+    """
+    if n < 1:
+        raise ArcballError(f"arc_points needs n >= 1 segments, got {n!r}")
+    ax, ay, az = (float(c) for c in p0)
+    bx, by, bz = (float(c) for c in p1)
+    end = (bx, by, bz)
+    cos_o = ax * bx + ay * by + az * bz
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    sin_o = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if sin_o > 1e-9:
+        omega = math.atan2(sin_o, cos_o)
+        # The paper's extra point: (p0 sin((n-1)W/n) + p1 sin(W/n)) / sin W.
+        f0 = math.sin(omega * (n - 1) / n) / sin_o
+        f1 = math.sin(omega / n) / sin_o
+        second = (ax * f0 + bx * f1, ay * f0 + by * f1, az * f0 + bz * f1)
+    elif cos_o > 0.0:
+        return [(ax, ay, az)] * n + [end]
+    else:
+        # Opposite points: every great circle through them is an arc of
+        # length pi.  Take the one through the front (toward +z), or through
+        # +y when p0 is a pole.
+        ux, uy, uz = -ax * az, -ay * az, 1.0 - az * az
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if un < 1e-9:
+            ux, uy, uz = -ax * ay, 1.0 - ay * ay, -az * ay
+            un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        c, s = math.cos(math.pi / n), math.sin(math.pi / n) / un
+        second = (ax * c + ux * s, ay * c + uy * s, az * c + uz * s)
+    d2 = 2.0 * (ax * second[0] + ay * second[1] + az * second[2])
+    pts: list[Point] = [(ax, ay, az), second]
+    prev, cur = pts[0], second
+    for _ in range(n - 1):
+        nxt = (d2 * cur[0] - prev[0], d2 * cur[1] - prev[1], d2 * cur[2] - prev[2])
+        pts.append(nxt)
+        prev, cur = cur, nxt
+    # The recurrence's last point is p1 up to rounding; make it exactly p1.
+    pts[n] = end
+    return pts[: n + 1]
+
+
+def constraint_arc(axis: Sequence[float], n: int = 16) -> list[Point]:
+    """The front half of the great circle perpendicular to ``axis``, for drawing.
+
+    The paper splits it in two at its top point ``[-xz/s, -yz/s, s]`` with
+    ``s = sqrt(1 - z^2)``; the ends are ``±[y/s, -x/s, 0]``.  Returns
+    ``2n + 1`` points from one end over the top to the other.  When the axis
+    is along ±z the "arc" is the whole silhouette: ``4n + 1`` points around it.
+    """
+    x, y, z = _unit_axis(axis)
+    s = math.sqrt(max(0.0, 1.0 - z * z))
+    if s < _ON_AXIS:
+        quarters = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0)]
+        pts: list[Point] = []
+        for a, b in zip(quarters, quarters[1:]):
+            pts.extend(arc_points(a, b, n)[:-1])
+        pts.append(quarters[-1])
+        return pts
+    top = (-x * z / s, -y * z / s, s)
+    end = (y / s, -x / s, 0.0)
+    start = (-end[0], -end[1], 0.0)
+    return arc_points(start, top, n)[:-1] + arc_points(top, end, n)
+
+
+# --------------------------------------------------------------------------
+# The controller
+
+
+class Arcball:
+    """One Arcball controller: a circle on the screen and the orientation it drives.
+
+    Call order: ``begin(x, y)`` at button press, ``drag(x, y)`` for each
+    motion (returns the orientation now), ``end()`` at release (returns the
+    final orientation, renormalized, which the next drag starts from).
+    ``drag`` without ``begin`` begins.  ``nearest(x, y)`` at any time tells
+    which constraint arc a click there would pick (for highlighting).
+
+    ``axes`` is ``None`` (no constraint), ``"view"`` (screen x, y, z),
+    ``"body"`` (the object's own axes, turning with it) or a sequence of axes
+    in view coordinates.  With ``constrain`` true and axes set, ``begin`` picks
+    the nearest axis and ``.axis`` holds it (view frame) until ``end``.
+    ``detent`` (radians; 0/None = off) snaps each drag's angle to multiples of
+    it about the drag's axis.  ``wrap`` applies ``wrap_point`` to every
+    position (for a virtual cursor that is never clamped).
+
+    Raises ``ArcballError`` at construction (or on ``place``/``axes``/
+    ``set_orientation``) for a bad radius, centre, axis or quaternion; never
+    during ``begin``/``drag``/``end``.  A NaN position is ignored.
+    """
+
+    __slots__ = (
+        "_cx", "_cy", "_r", "_axes", "_axes_spec", "constrain", "_detent", "wrap",
+        "_qstart", "_qnow", "_p0", "_p1", "_axis", "_dragging",
+    )
+
+    def __init__(
+        self,
+        center: Sequence[float] = (0.0, 0.0),
+        radius: float = 1.0,
+        orientation: Sequence[float] = IDENTITY,
+        axes: AxesSpec = None,
+        constrain: bool = False,
+        detent: float | None = None,
+        wrap: bool = False,
+    ) -> None:
+        self.place(center, radius)
+        self._qstart = self._qnow = quat_normalize(orientation)
+        self.axes = axes
+        self.constrain = bool(constrain)
+        self.detent = detent
+        self.wrap = bool(wrap)
+        self._p0: Point = (0.0, 0.0, 1.0)
+        self._p1: Point = (0.0, 0.0, 1.0)
+        self._axis: Point | None = None
+        self._dragging = False
+
+    # -- set-up ---------------------------------------------------------
+
+    def place(self, center: Sequence[float], radius: float) -> None:
+        """Move or resize the circle (window resized).  A drag in progress keeps its start point."""
+        cx, cy = (float(c) for c in center)
+        radius = float(radius)
+        if not 0.0 < radius < _INF:
+            raise ArcballError(f"Arcball radius must be a positive finite number, got {radius!r}")
+        if not (math.isfinite(cx) and math.isfinite(cy)):
+            raise ArcballError(f"Arcball center must be finite, got {tuple(center)!r}")
+        self._cx, self._cy, self._r = cx, cy, radius
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return (self._cx, self._cy)
+
+    @property
+    def radius(self) -> float:
+        return self._r
+
+    @property
+    def axes(self) -> None | str | tuple[Point, ...]:
+        """The axis set: ``None``, ``"view"``, ``"body"`` or a tuple of unit axes (view frame)."""
+        return self._axes_spec
+
+    @axes.setter
+    def axes(self, value: AxesSpec) -> None:
+        if value is None or (isinstance(value, str) and value in ("view", "body")):
+            self._axes_spec = value
+            self._axes = VIEW_AXES if value == "view" else None
+            return
+        if isinstance(value, str):
+            raise ArcballError(f'axes must be None, "view", "body" or a sequence of 3-vectors, got {value!r}')
+        axes = tuple(_unit_axis(a) for a in value)
+        if not axes:
+            raise ArcballError("axes must not be an empty sequence (use None for no constraint)")
+        self._axes_spec = self._axes = axes
+
+    @property
+    def detent(self) -> float | None:
+        return self._detent
+
+    @detent.setter
+    def detent(self, value: float | None) -> None:
+        if value is not None and value != 0 and not (0.0 < value <= _TWO_PI):
+            raise ArcballError(f"detent must be 0/None or an angle in (0, 2*pi] radians, got {value!r}")
+        self._detent = float(value) if value else None
+
+    def current_axes(self) -> tuple[Point, ...] | None:
+        """The axis set as unit vectors in the view frame now (body axes turned by the orientation)."""
+        if self._axes_spec == "body":
+            q = self._qstart if self._dragging else self._qnow
+            return tuple(quat_rotate(q, a) for a in VIEW_AXES)
+        return self._axes
+
+    def set_orientation(self, q: Sequence[float]) -> Quat:
+        """Jump to orientation ``q`` (renormalized).  A drag in progress goes on from here.
+
+        The drag is rebased at the cursor's current point, so the next
+        ``drag`` continues smoothly from ``q``.  Raises ``ArcballError`` for a
+        zero or non-finite ``q``.
+        """
+        q = quat_normalize(q)
+        self._qstart = self._qnow = q
+        self._p0 = self._p1
+        return q
+
+    # -- state ------------------------------------------------------------
+
+    @property
+    def orientation(self) -> Quat:
+        """The orientation now (during a drag: the drag's result so far)."""
+        return self._qnow
+
+    @property
+    def dragging(self) -> bool:
+        return self._dragging
+
+    @property
+    def axis(self) -> Point | None:
+        """The constraint axis of the drag in progress (view frame), else ``None``."""
+        return self._axis
+
+    @property
+    def arc(self) -> tuple[Point, Point] | None:
+        """The rubber-band arc ``(p0, p1)`` of the drag in progress (constrained points), else ``None``."""
+        return (self._p0, self._p1) if self._dragging else None
+
+    # -- the drag ---------------------------------------------------------
+
+    def _point(self, x: float, y: float) -> Point | None:
+        """Sphere point of a screen position (with wrap), or None for a NaN position."""
+        r = self._r
+        px = (x - self._cx) / r
+        py = (y - self._cy) / r
+        r2 = px * px + py * py
+        if r2 <= 1.0:
+            return (px, py, math.sqrt(1.0 - r2))
+        if r2 < _INF:
+            d = math.sqrt(r2)
+            if self.wrap:
+                f = _fold(d)
+                k = f / d
+                px *= k
+                py *= k
+                return (px, py, math.sqrt(max(0.0, 1.0 - f * f)))
+            s = 1.0 / d
+            return (px * s, py * s, 0.0)
+        if r2 == _INF:
+            return _far_silhouette(x - self._cx, y - self._cy)
+        return None
+
+    def nearest(self, x: float, y: float) -> int | None:
+        """Index (into ``current_axes()``) of the arc a click at (x, y) would pick; None if no axes."""
+        axes = self.current_axes()
+        if axes is None:
+            return None
+        p = self._point(x, y)
+        if p is None:
+            return None
+        return _nearest(p, axes)
+
+    def begin(self, x: float, y: float) -> Quat:
+        """Button down at (x, y): start a drag from the current orientation.
+
+        With ``constrain`` and axes set, picks the nearest axis into ``.axis``.
+        A NaN position starts nothing (the next valid ``drag`` begins).
+        """
+        p = self._point(x, y)
+        if p is None:
+            return self._qnow
+        if self._dragging:
+            self.end()  # a second press without release: close the first drag
+        self._qstart = self._qnow
+        axes = self.current_axes() if self.constrain else None
+        if axes is not None:
+            axis = axes[_nearest(p, axes)]
+            self._axis = axis
+            p = _constrain(p[0], p[1], p[2], axis[0], axis[1], axis[2])
+        else:
+            self._axis = None
+        self._p0 = self._p1 = p
+        self._dragging = True
+        return self._qnow
+
+    def drag(self, x: float, y: float) -> Quat:
+        """Cursor at (x, y) during a drag: returns the orientation now.
+
+        The result depends only on the drag's start and this position (no
+        hysteresis): coming back to the start point restores the start
+        orientation exactly.
+        """
+        if not self._dragging:
+            return self.begin(x, y)
+        # Inlined map_to_sphere (no wrap, free): this path is the hot one.
+        r = self._r
+        px = (x - self._cx) / r
+        py = (y - self._cy) / r
+        r2 = px * px + py * py
+        if r2 <= 1.0:
+            pz = math.sqrt(1.0 - r2)
+        else:
+            p = self._point(x, y)
+            if p is None:
+                return self._qnow
+            px, py, pz = p
+        axis = self._axis
+        if axis is not None:
+            px, py, pz = _constrain(px, py, pz, axis[0], axis[1], axis[2])
+        self._p1 = (px, py, pz)
+        ax, ay, az = self._p0
+        # q = [dot(p0, p), cross(p0, p)], normalized: then a return to p0
+        # gives exactly (1, 0, 0, 0) and the product below returns qstart exactly.
+        w = ax * px + ay * py + az * pz
+        x = ay * pz - az * py
+        y = az * px - ax * pz
+        z = ax * py - ay * px
+        s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        w *= s
+        x *= s
+        y *= s
+        z *= s
+        if self._detent is not None:
+            w, x, y, z = snap_to_detent((w, x, y, z), self._detent)
+        bw, bx, by, bz = self._qstart
+        q = (
+            w * bw - x * bx - y * by - z * bz,
+            w * bx + x * bw + y * bz - z * by,
+            w * by - x * bz + y * bw + z * bx,
+            w * bz + x * by - y * bx + z * bw,
+        )
+        self._qnow = q
+        return q
+
+    def end(self) -> Quat:
+        """Button up: the drag's orientation, renormalized, becomes the new start."""
+        if self._dragging:
+            self._qnow = self._qstart = quat_normalize(self._qnow)
+            self._dragging = False
+            self._axis = None
+        return self._qnow
+
+    # -- batch ------------------------------------------------------------
+
+    def drag_batch(self, xy: np.ndarray) -> np.ndarray:
+        """Orientations (N, 4) of the drag in progress at each position of ``xy`` (N, 2).
+
+        Equal (to rounding) to calling ``drag`` on each row; the controller
+        ends at the last row, as if dragged there.  Rows with NaN keep the
+        orientation of the row before.  Begins at the first row if not dragging.
+        """
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if len(xy) == 0:
+            return np.empty((0, 4))
+        if not self._dragging:
+            self.begin(float(xy[0, 0]), float(xy[0, 1]))
+        good = ~np.isnan(xy).any(axis=1)
+        pts = _map_rows(xy, (self._cx, self._cy), self._r, self.wrap, good)
+        if self._axis is not None:
+            pts = constrain_to_axis_batch(pts, self._axis, _unit=True)
+        q = quat_from_ball_points_batch(self._p0, pts)
+        q = quat_normalize_batch(q)
+        if self._detent is not None:
+            q = _snap_batch(q, self._detent)
+        out = quat_mul_batch(q, self._qstart)
+        if not good.all():
+            # Carry the last good orientation forward over NaN rows.
+            idx = np.where(good, np.arange(len(out)), -1)
+            np.maximum.accumulate(idx, out=idx)
+            before = idx < 0
+            idx[before] = 0
+            out = out[idx]
+            out[before] = self._qnow
+        if good.any():
+            last = int(np.flatnonzero(good)[-1])
+            self._p1 = tuple(float(c) for c in pts[last])
+        self._qnow = tuple(float(c) for c in out[-1])
+        return out
+
+
+# --------------------------------------------------------------------------
+# Batch forms: the same arithmetic, same order, on numpy arrays
+
+
+def _map_rows(xy: np.ndarray, center: Sequence[float], radius: float, wrap: bool, good: np.ndarray | None) -> np.ndarray:
+    cx, cy = (float(c) for c in center)
+    n = xy.shape[0]
+    out = np.empty((n, 3))
+    px = np.subtract(xy[:, 0], cx)
+    px /= radius
+    py = np.subtract(xy[:, 1], cy)
+    py /= radius
+    r2 = px * px
+    r2 += py * py
+    inside = r2 <= 1.0
+    if inside.all():
+        np.subtract(1.0, r2, out=r2)
+        np.sqrt(r2, out=r2)
+        out[:, 0] = px
+        out[:, 1] = py
+        out[:, 2] = r2
+        return out
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.sqrt(r2)
+        if wrap:
+            f = np.fmod(d + 1.0, 2.0) - 1.0
+            k = np.where(inside, 1.0, f / d)
+            z = np.sqrt(np.maximum(0.0, 1.0 - np.where(inside, r2, f * f)))
+        else:
+            k = np.where(inside, 1.0, 1.0 / d)
+            z = np.where(inside, np.sqrt(np.maximum(0.0, 1.0 - r2)), 0.0)
+        out[:, 0] = px * k
+        out[:, 1] = py * k
+        out[:, 2] = z
+    far = r2 == np.inf
+    if far.any():
+        for i in np.flatnonzero(far):
+            out[i] = _far_silhouette(float(xy[i, 0]) - cx, float(xy[i, 1]) - cy)
+    bad = np.isnan(r2)
+    if bad.any():
+        if good is None:
+            raise ArcballError(f"cursor positions must not be NaN (row {int(np.flatnonzero(bad)[0])})")
+        out[bad] = (0.0, 0.0, 1.0)  # placeholder; the caller masks these rows
+    return out
+
+
+def map_to_sphere_batch(xy: np.ndarray, center: Sequence[float], radius: float) -> np.ndarray:
+    """``map_to_sphere`` on each row of ``xy`` (N, 2): returns (N, 3).  Raises like it."""
+    if not 0.0 < radius < _INF:
+        raise ArcballError(f"radius must be a positive finite number, got {radius!r}")
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return _map_rows(xy, center, float(radius), False, None)
+
+
+def wrap_point_batch(xy: np.ndarray, center: Sequence[float], radius: float) -> np.ndarray:
+    """``wrap_point`` on each row of ``xy`` (N, 2): returns (N, 2)."""
+    if not 0.0 < radius < _INF:
+        raise ArcballError(f"radius must be a positive finite number, got {radius!r}")
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    cx, cy = (float(c) for c in center)
+    px = (xy[:, 0] - cx) / radius
+    py = (xy[:, 1] - cy) / radius
+    r2 = px * px + py * py
+    if np.isnan(r2).any():
+        raise ArcballError(f"cursor positions must not be NaN (row {int(np.flatnonzero(np.isnan(r2))[0])})")
+    keep = (r2 <= 1.0) | (r2 == np.inf)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.sqrt(r2)
+        k = np.where(keep, 1.0, (np.fmod(d + 1.0, 2.0) - 1.0) / d)
+    out = np.empty_like(xy)
+    out[:, 0] = np.where(keep, xy[:, 0], cx + px * k * radius)
+    out[:, 1] = np.where(keep, xy[:, 1], cy + py * k * radius)
+    return out
+
+
+def constrain_to_axis_batch(points: np.ndarray, axis: Sequence[float] | np.ndarray, *, _unit: bool = False) -> np.ndarray:
+    """``constrain_to_axis`` on each row of ``points`` (N, 3); ``axis`` is one 3-vector or (N, 3)."""
+    p = np.asarray(points, dtype=np.float64)
+    a = np.asarray(axis, dtype=np.float64)
+    if a.ndim == 1:
+        a = np.asarray(a if _unit else _unit_axis(a), dtype=np.float64)
+    else:
+        n = np.sqrt(np.einsum("...i,...i->...", a, a))
+        if not (np.all(n > 0.0) and np.all(np.isfinite(n))):
+            raise ArcballError("constraint axes must be non-zero finite 3-vectors")
+        a = a / n[..., None]
+    px, py, pz = p[..., 0], p[..., 1], p[..., 2]
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    dot = px * ax + py * ay + pz * az
+    qx = px - ax * dot
+    qy = py - ay * dot
+    qz = pz - az * dot
+    norm = np.sqrt(qx * qx + qy * qy + qz * qz)
+    ok = norm > _ON_AXIS
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(ok, 1.0 / norm, 0.0)
+    s = np.where(qz < 0.0, -s, s)
+    shape = np.broadcast_shapes(p.shape, a.shape)
+    out = np.empty(shape)
+    out[..., 0] = qx * s
+    out[..., 1] = qy * s
+    out[..., 2] = qz * s
+    if not ok.all():
+        h = np.sqrt(ax * ax + ay * ay)
+        pole = h < _ON_AXIS
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fx = np.where(pole, 1.0, -ay / h)
+            fy = np.where(pole, 0.0, ax / h)
+        fb = np.broadcast_to(np.stack([fx, fy, np.zeros_like(fx)], axis=-1), shape)
+        sel = np.broadcast_to(~ok, shape[:-1])
+        out[sel] = fb[sel]
+    return out
+
+
+def quat_from_ball_points_batch(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """``quat_from_ball_points`` row by row; either argument may be one point (3,) or (N, 3)."""
+    a = np.asarray(p0, dtype=np.float64)
+    b = np.asarray(p1, dtype=np.float64)
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape[:-1], b.shape[:-1]) + (4,))
+    out[..., 0] = ax * bx + ay * by + az * bz
+    out[..., 1] = ay * bz - az * by
+    out[..., 2] = az * bx - ax * bz
+    out[..., 3] = ax * by - ay * bx
+    return out
+
+
+def quat_mul_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``quat_mul`` row by row; either argument may be one quaternion (4,) or (N, 4)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape[:-1], b.shape[:-1]) + (4,))
+    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
+    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    return out
+
+
+def quat_normalize_batch(q: np.ndarray) -> np.ndarray:
+    """``quat_normalize`` row by row (N, 4).  Raises ``ArcballError`` if any row is zero or non-finite."""
+    q = np.asarray(q, dtype=np.float64)
+    n2 = np.einsum("...i,...i->...", q, q)
+    if not (np.all(n2 > 0.0) and np.all(n2 < np.inf)):
+        raise ArcballError("quaternions must be non-zero and finite")
+    return q * (1.0 / np.sqrt(n2))[..., None]
+
+
+def _snap_batch(q: np.ndarray, detent: float) -> np.ndarray:
+    vn = np.sqrt(q[:, 1] ** 2 + q[:, 2] ** 2 + q[:, 3] ** 2)
+    theta = 2.0 * np.arctan2(vn, q[:, 0])
+    snapped = np.round(theta / detent) * detent
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(vn == 0.0, 1.0, np.sin(0.5 * snapped) / vn)
+    out = np.empty_like(q)
+    out[:, 0] = np.where(vn == 0.0, q[:, 0], np.cos(0.5 * snapped))
+    out[:, 1:] = q[:, 1:] * s[:, None]
+    return out
