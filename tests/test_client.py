@@ -1,0 +1,107 @@
+"""The Python client (sync and asyncio) against the real server over a real Unix socket."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from _socket_helpers import TableController, ThreadedServer, run
+from arcball_hid.client import AsyncClient, Client, RequestFailed
+from arcball_hid.reports import Orientation
+from arcball_hid.server import Server
+
+
+@pytest.fixture
+def served(tmp_path):
+    srv = ThreadedServer(tmp_path / "c.sock", names=("left", "right"))
+    yield srv
+    srv.stop()
+
+
+def test_sync_client_commands(served):
+    with Client(served.path) as c:
+        assert c.hello.protocol == 1 and c.hello.devices == ("left", "right")
+        assert c.get().device == "left"
+        assert c.get("right").q == (1.0, 0.0, 0.0, 0.0)
+        moved = c.set((0, 2, 0, 0), device="right")
+        assert moved.q == (0.0, 1.0, 0.0, 0.0) and moved.seq == 1
+        assert c.get("right").q == (0.0, 1.0, 0.0, 0.0)
+        assert c.reset("right").q == (1.0, 0.0, 0.0, 0.0)
+        st = c.status()
+        assert st["clients"] == 1 and [d["name"] for d in st["devices"]] == ["left", "right"]
+        with pytest.raises(RequestFailed) as info:
+            c.get("ghost")
+        assert info.value.code == "unknown_device"
+        with pytest.raises(ValueError):
+            c.set((0, 0, 0, 0))  # refused locally, before it is sent
+        assert c.get().device == "left"  # still usable after the error
+
+
+def test_sync_client_subscribe_iterates_stream(served):
+    with Client(served.path, timeout=5) as c:
+        stream = c.subscribe(devices=["right"])
+        first = next(stream)
+        assert first.device == "right" and first.seq == 0
+        for i in range(1, 6):
+            served.call(served.server.publish, Orientation(t_us=i * 1000, device="right", q=(1.0, 0.0, 0.0, 0.0)))
+            served.call(served.server.publish, Orientation(t_us=i * 1000, device="left", q=(1.0, 0.0, 0.0, 0.0)))
+        got = [next(stream) for _ in range(5)]
+        assert [m.seq for m in got] == [1, 2, 3, 4, 5] and {m.device for m in got} == {"right"}
+        assert got[-1].t == pytest.approx(0.005)
+        # A request in the middle of a stream still gets its own reply.
+        assert c.get("left").seq == 5
+
+
+def test_client_finds_socket_from_environment(served, monkeypatch):
+    monkeypatch.setenv("ARCBALL_HID_SOCKET", str(served.path))
+    with Client() as c:
+        assert c.hello.devices == ("left", "right")
+
+
+def test_client_connection_errors(tmp_path):
+    with pytest.raises(OSError):
+        Client(tmp_path / "missing.sock").connect()
+    with pytest.raises(ConnectionError):
+        Client(tmp_path / "x.sock").get()
+
+
+def test_async_client(tmp_path):
+    async def body():
+        path = tmp_path / "a.sock"
+        server = Server(TableController(("sim",)))
+        await server.listen_unix(path)
+        async with AsyncClient(path) as c:
+            assert c.hello.devices == ("sim",)
+            assert (await c.set((0, 0, 1, 0))).q == (0.0, 0.0, 1.0, 0.0)
+            assert (await c.get()).q == (0.0, 0.0, 1.0, 0.0)
+            assert (await c.reset()).q == (1.0, 0.0, 0.0, 0.0)
+            assert (await c.status())["subscribers"] == 0
+            with pytest.raises(RequestFailed):
+                await c.get("nope")
+            stream = c.subscribe(rate=1000)
+            assert (await anext(stream)).seq == 2
+            server.publish(Orientation(t_us=7, device="sim", q=(0.0, 0.0, 0.0, 1.0), dragging=True))
+            msg = await anext(stream)
+            assert msg.seq == 3 and msg.dragging and msg.q == (0.0, 0.0, 0.0, 1.0)
+            await stream.aclose()
+        await server.close()
+
+    run(body())
+
+
+def test_async_client_over_tcp():
+    async def body():
+        server = Server(TableController(("sim",)))
+        port = await server.listen_tcp("127.0.0.1", 0)
+        async with AsyncClient(f"tcp:127.0.0.1:{port}") as c:
+            assert (await c.get()).device == "sim"
+
+        def blocking() -> str:
+            with Client(f"tcp:127.0.0.1:{port}") as c:
+                return c.get().device
+
+        assert await asyncio.get_running_loop().run_in_executor(None, blocking) == "sim"
+        await server.close()
+
+    asyncio.run(asyncio.wait_for(body(), 20))

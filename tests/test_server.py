@@ -1,0 +1,347 @@
+"""The socket server, in-process, over a real Unix socket in tmp_path.
+
+Behind the server sits ``TableController`` (see _socket_helpers): the
+smallest real ``Controller``; the full daemon is tested in test_daemon*.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket
+import stat
+
+import pytest
+
+from _socket_helpers import LineClient, TableController, run
+from arcball_hid import wire
+from arcball_hid.errors import ArcballHidError
+from arcball_hid.reports import Orientation
+from arcball_hid.server import Server, SocketInUse
+
+
+def sock_path(tmp_path):
+    path = tmp_path / "s.sock"
+    assert len(str(path)) < 100
+    return path
+
+
+async def start(tmp_path, names=("sim",), **kw):
+    server = Server(TableController(names), **kw)
+    await server.listen_unix(sock_path(tmp_path))
+    return server
+
+
+def orient(device="sim", t_us=1000, q=(1.0, 0.0, 0.0, 0.0), **kw):
+    return Orientation(t_us=t_us, device=device, q=q, **kw)
+
+
+def test_hello_and_socket_mode(tmp_path):
+    async def body():
+        server = await start(tmp_path, names=("left", "right"))
+        c = await LineClient.open(sock_path(tmp_path))
+        hello = await c.recv()
+        assert hello["type"] == "hello" and hello["protocol"] == 1
+        assert hello["devices"] == ["left", "right"] and hello["q_order"] == "wxyz"
+        assert stat.S_IMODE(os.stat(sock_path(tmp_path)).st_mode) == 0o600
+        await c.close()
+        await server.close()
+        assert not sock_path(tmp_path).exists()
+
+    run(body())
+
+
+def test_subscribe_receive_and_filter_by_device(tmp_path):
+    async def body():
+        server = await start(tmp_path, names=("left", "right"))
+        both = await LineClient.open(sock_path(tmp_path))
+        left = await LineClient.open(sock_path(tmp_path))
+        for c in (both, left):
+            await c.recv()
+        await both.send({"cmd": "subscribe", "id": 1})
+        assert await both.recv() == {"type": "ok", "cmd": "subscribe", "devices": ["left", "right"], "id": 1}
+        initial = [await both.recv(), await both.recv()]
+        assert {m["device"] for m in initial} == {"left", "right"} and all(m["seq"] == 0 for m in initial)
+        await left.send({"cmd": "subscribe", "devices": ["left"], "id": "L"})
+        assert (await left.recv())["devices"] == ["left"]
+        assert (await left.recv())["device"] == "left"
+
+        server.publish(orient("right", 2_000_000, (0.0, 1.0, 0.0, 0.0)))
+        server.publish(orient("left", 2_500_000, (0.0, 0.0, 1.0, 0.0), dragging=True,
+                              arc=((0.0, 0.0, 1.0), (0.0, 0.6, 0.8)), axis=(1.0, 0.0, 0.0)))
+        m1, m2 = await both.recv(), await both.recv()
+        assert (m1["device"], m1["seq"], m1["t"], m1["q"]) == ("right", 1, 2.0, [0.0, 1.0, 0.0, 0.0])
+        assert m2["device"] == "left" and m2["dragging"] is True and m2["arc"] == [[0, 0, 1], [0, 0.6, 0.8]]
+        assert m2["axis"] == [1.0, 0.0, 0.0] and "id" not in m2
+        only = await left.recv()
+        assert only["device"] == "left" and only["seq"] == 1
+
+        await both.send({"cmd": "subscribe", "devices": ["nope"], "id": 3})
+        err = await both.recv()
+        assert err["type"] == "error" and err["error"] == "unknown_device" and err["id"] == 3
+        await both.send({"cmd": "unsubscribe", "id": 4})
+        assert (await both.recv())["cmd"] == "unsubscribe"
+        server.publish(orient("left"))
+        await both.send({"cmd": "ping", "id": 5})
+        assert await both.recv() == {"type": "ok", "cmd": "ping", "devices": [], "id": 5}
+        for c in (both, left):
+            await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_get_set_reset_and_set_validation(tmp_path):
+    async def body():
+        server = await start(tmp_path)
+        watcher = await LineClient.open(sock_path(tmp_path))
+        c = await LineClient.open(sock_path(tmp_path))
+        await watcher.recv()
+        await c.recv()
+        await watcher.send({"cmd": "subscribe"})
+        await watcher.recv()
+        await watcher.recv()
+
+        await c.send({"cmd": "get", "id": "g"})
+        got = await c.recv()
+        assert got["type"] == "orientation" and got["id"] == "g" and got["q"] == [1.0, 0.0, 0.0, 0.0]
+
+        await c.send({"cmd": "set", "q": [0, 0, 0, 3], "id": 2})
+        reply = await c.recv()
+        assert reply["q"] == [0.0, 0.0, 0.0, 1.0] and reply["id"] == 2 and reply["seq"] == 1
+        pushed = await watcher.recv()
+        assert pushed["q"] == [0.0, 0.0, 0.0, 1.0] and pushed["seq"] == 1
+
+        for bad in ([0, 0, 0, 0], [1, 2], "x", [1e308, 1e308, 0, 0]):
+            await c.send({"cmd": "set", "q": bad, "id": "bad"})
+            err = await c.recv()
+            assert err["type"] == "error" and err["error"] == "bad_request" and err["id"] == "bad"
+        await c.send(b'{"cmd": "set", "q": [NaN, 0, 0, 1]}\n')
+        assert (await c.recv())["error"] == "bad_json"
+        await c.send({"cmd": "get"})
+        assert (await c.recv())["q"] == [0.0, 0.0, 0.0, 1.0]  # no bad set got through
+
+        await c.send({"cmd": "reset", "id": 9})
+        assert (await c.recv())["q"] == [1.0, 0.0, 0.0, 0.0]
+        assert (await watcher.recv())["seq"] == 2
+        await c.send({"cmd": "get", "device": "ghost", "id": 1})
+        assert (await c.recv())["error"] == "unknown_device"
+        await c.close()
+        await watcher.close()
+        await server.close()
+
+    run(body())
+
+
+def test_status_counts_clients_subscribers_and_errors(tmp_path):
+    async def body():
+        server = await start(tmp_path)
+        a = await LineClient.open(sock_path(tmp_path))
+        b = await LineClient.open(sock_path(tmp_path))
+        await a.recv()
+        await b.recv()
+        await b.send({"cmd": "subscribe"})
+        await b.recv()
+        await a.send(b"nonsense\n")
+        await a.recv()
+        server.publish(orient())
+        await a.send({"cmd": "status", "id": "s"})
+        st = await a.recv()
+        assert st["type"] == "status" and st["id"] == "s"
+        assert st["clients"] == 2 and st["subscribers"] == 1
+        assert st["server"]["bad_requests"] == 1 and st["server"]["published"] == 1
+        assert st["devices"] == [{"name": "sim", "connected": True}]
+        assert st["uptime"] >= 0
+        await a.close()
+        await b.close()
+        await server.close()
+
+    run(body())
+
+
+def test_malformed_line_keeps_connection_and_oversized_closes(tmp_path):
+    async def body():
+        server = await start(tmp_path, max_line_bytes=1024)
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        for junk in (b"{\n", b"[]\n", b'{"cmd":"warp","id":1}\n', b"\xff\n"):
+            await c.send(junk)
+            assert (await c.recv())["type"] == "error"
+        await c.send({"cmd": "ping", "id": 2})
+        assert (await c.recv())["cmd"] == "ping"
+        await c.send(b'{"cmd":"get","pad":"' + b"x" * 2000 + b'"}\n')
+        err = await c.recv()
+        assert err["error"] == "line_too_long"
+        assert await asyncio.wait_for(c.reader.read(), 5) == b""  # closed by the server
+        # The server itself is fine.
+        d = await LineClient.open(sock_path(tmp_path))
+        assert (await d.recv())["type"] == "hello"
+        await d.close()
+        await server.close()
+
+    run(body())
+
+
+def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(tmp_path):
+    """A client that never reads: the fast one gets every message, the slow one's
+    backlog stays bounded (transport buffer under the high-water mark plus one
+    batch, one pending line per device) and when it finally reads, the last
+    thing it gets is the latest state of each device."""
+
+    async def body():
+        loop = asyncio.get_running_loop()
+        high_water = 16 * 1024
+        server = await start(tmp_path, names=("a", "b"), high_water=high_water)
+        slow_sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        slow_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        slow_sock.setblocking(False)
+        await loop.sock_connect(slow_sock, str(sock_path(tmp_path)))
+        await loop.sock_sendall(slow_sock, b'{"cmd":"subscribe"}\n')
+        while server.status()["subscribers"] < 1:
+            await asyncio.sleep(0.005)
+        (slow,) = server.sessions
+
+        fast = await LineClient.open(sock_path(tmp_path))
+        await fast.recv()
+        await fast.send({"cmd": "subscribe"})
+        for _ in range(3):
+            await fast.recv()
+
+        n, batch = 20000, 100
+        seqs = {"a": [], "b": []}
+        max_buffer = max_pending = 0
+        for start_i in range(0, n, batch):
+            for i in range(start_i, start_i + batch):
+                server.publish(orient("a" if i % 2 else "b", (i + 1) * 125))
+            # Pace on the fast reader only: it must get every line, whatever the slow one does.
+            for _ in range(batch):
+                msg = await fast.recv()
+                seqs[msg["device"]].append(msg["seq"])
+            max_buffer = max(max_buffer, slow.transport.get_write_buffer_size())
+            max_pending = max(max_pending, len(slow.pending))
+        assert seqs["a"] == list(range(1, n // 2 + 1)) and seqs["b"] == list(range(1, n // 2 + 1))
+        assert slow.paused and slow.counters["conflated"] > n // 2
+        assert max_pending <= 2
+        line_size = len(wire.encode(wire.OrientationMessage.from_orientation(orient("a", n * 125), n).to_json()))
+        assert max_buffer <= high_water + batch * line_size
+
+        # Now the slow one reads everything: the last message per device is the latest state.
+        last = {}
+        data = b""
+        deadline = loop.time() + 10
+        while last != {"a": n // 2, "b": n // 2} and loop.time() < deadline:
+            chunk = await asyncio.wait_for(loop.sock_recv(slow_sock, 65536), 5)
+            assert chunk, "server closed the slow client"
+            data += chunk
+            *lines, data = data.split(b"\n")
+            for line in lines:
+                msg = json.loads(line)
+                if msg.get("type") == "orientation":
+                    last[msg["device"]] = msg["seq"]
+        assert last == {"a": n // 2, "b": n // 2}
+        slow_sock.close()
+        await fast.close()
+        await server.close()
+
+    run(body(), timeout=60)
+
+
+def test_rate_limited_subscriber_gets_latest_at_most_rate(tmp_path):
+    async def body():
+        server = await start(tmp_path)
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "subscribe", "rate": 20})
+        await c.recv()
+        await c.recv()
+        for i in range(1, 101):
+            server.publish(orient(t_us=i))
+        msg = await c.recv_until(lambda m: m.get("seq") == 100, timeout=5)
+        assert msg["t"] == 100 / 1e6
+        st = server.status()
+        assert st["server"]["conflated"] > 50
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_stale_socket_replaced_live_socket_kept_file_refused(tmp_path):
+    async def body():
+        path = sock_path(tmp_path)
+        # A stale socket file: bound, then its owner died without unlinking.
+        stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        stale.bind(str(path))
+        stale.close()
+        assert path.exists()
+        first = Server(TableController())
+        await first.listen_unix(path)
+        c = await LineClient.open(path)
+        assert (await c.recv())["type"] == "hello"
+
+        second = Server(TableController())
+        with pytest.raises(SocketInUse):
+            await second.listen_unix(path)
+        d = await LineClient.open(path)  # the first still serves on it
+        assert (await d.recv())["type"] == "hello"
+        await c.close()
+        await d.close()
+        await first.close()
+
+        other = tmp_path / "plain"
+        other.write_text("not a socket")
+        with pytest.raises(ArcballHidError):
+            await Server(TableController()).listen_unix(other)
+        assert other.read_text() == "not a socket"
+
+    run(body())
+
+
+def test_tcp_loopback_only_unless_allowed(tmp_path):
+    async def body():
+        server = Server(TableController())
+        with pytest.raises(ArcballHidError, match="loopback"):
+            await server.listen_tcp("0.0.0.0", 0)
+        port = await server.listen_tcp("127.0.0.1", 0)
+        reader, writer = await asyncio.open_connection("127.0.0.1", port)
+        hello = json.loads(await asyncio.wait_for(reader.readline(), 5))
+        assert hello["type"] == "hello"
+        writer.close()
+        await server.close()
+
+    run(body())
+
+
+def test_adopt_listening_socket_like_systemd(tmp_path):
+    async def body():
+        path = sock_path(tmp_path)
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        sock.bind(str(path))
+        sock.listen(8)
+        server = Server(TableController())
+        await server.adopt(sock)
+        c = await LineClient.open(path)
+        assert (await c.recv())["type"] == "hello"
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_socket_group_must_exist(tmp_path):
+    async def body():
+        with pytest.raises(ArcballHidError, match="group"):
+            await Server(TableController()).listen_unix(sock_path(tmp_path), group="no-such-group-xyz")
+
+    run(body())
+
+
+def test_encode_once_is_what_the_wire_module_parses(tmp_path):
+    """The broadcast bytes parse back to the published orientation."""
+    o = orient("sim", 5_000_000, (0.5, 0.5, 0.5, 0.5), dragging=True, axis=(0.0, 0.0, 1.0))
+    line = wire.encode(wire.OrientationMessage.from_orientation(o, 3).to_json())
+    client = wire.ClientConnection()
+    client.receive_data(line)
+    (msg,) = client.events_received()
+    assert msg.to_orientation() == o and msg.seq == 3
