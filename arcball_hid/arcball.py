@@ -89,12 +89,15 @@ class ArcballError(ArcballHidError, ValueError):
 # Screen to sphere
 
 
-def _far_silhouette(dx: float, dy: float) -> Point:
-    """Silhouette point in the direction (dx, dy) when squaring it overflowed.
+def _far_silhouette(x: float, y: float, cx: float, cy: float) -> Point:
+    """Silhouette point in the direction of (x, y) from the centre when squaring overflowed.
 
     Reached only for absurd inputs (a cursor 1e154 radii away, a subnormal
-    radius, infinite coordinates); kept out of the fast path.
+    radius, infinite coordinates); kept out of the fast path.  Halving before
+    subtracting keeps the difference of two finite numbers finite.
     """
+    dx = 0.5 * x - 0.5 * cx
+    dy = 0.5 * y - 0.5 * cy
     if math.isinf(dx) or math.isinf(dy):
         ux = math.copysign(1.0, dx) if math.isinf(dx) else 0.0
         uy = math.copysign(1.0, dy) if math.isinf(dy) else 0.0
@@ -125,7 +128,7 @@ def map_to_sphere(x: float, y: float, center: Sequence[float], radius: float) ->
         s = 1.0 / math.sqrt(r2)
         return (px * s, py * s, 0.0)
     if r2 == _INF:
-        return _far_silhouette(x - cx, y - cy)
+        return _far_silhouette(x, y, cx, cy)
     raise ArcballError(f"cursor position must not be NaN, got ({x!r}, {y!r}) with center {center!r}")
 
 
@@ -144,6 +147,8 @@ def wrap_point(x: float, y: float, center: Sequence[float], radius: float) -> tu
     to its virtual cursor so the rotation a drag can make is unlimited.
     Raises like ``map_to_sphere``.  Positions so far out that the distance
     overflows (``inf``) are returned unchanged (they map to the silhouette).
+    The result is finite whenever ``center ± 2 radius`` is representable
+    (``Arcball(wrap=True)`` wraps in sphere units and has no such limit).
     """
     if not 0.0 < radius < _INF:
         raise ArcballError(f"radius must be a positive finite number, got {radius!r}")
@@ -194,7 +199,7 @@ def _constrain(px: float, py: float, pz: float, ax: float, ay: float, az: float)
 
 def _unit_axis(axis: Sequence[float]) -> Point:
     ax, ay, az = (float(c) for c in axis)
-    n = math.sqrt(ax * ax + ay * ay + az * az)
+    n = math.hypot(ax, ay, az)
     if not 0.0 < n < _INF:
         raise ArcballError(f"a constraint axis must be a non-zero finite 3-vector, got {tuple(axis)!r}")
     return (ax / n, ay / n, az / n)
@@ -278,8 +283,8 @@ def quat_normalize(q: Sequence[float]) -> Quat:
     w, x, y, z = (float(c) for c in q)
     n2 = w * w + x * x + y * y + z * z
     if 0.0 < n2 < _INF:
-        s = 1.0 / math.sqrt(n2)
-        return (w * s, x * s, y * s, z * s)
+        n = math.sqrt(n2)
+        return (w / n, x / n, y / n, z / n)
     n = math.hypot(w, x, y, z)  # squaring over/underflowed, or q is bad
     if not 0.0 < n < _INF:
         raise ArcballError(f"quaternion must be non-zero and finite, got {tuple(q)!r}")
@@ -375,7 +380,7 @@ def quat_to_ball_points(q: Sequence[float], shorter_arc: bool = False) -> tuple[
     the same rotation.  ``q`` is normalized first (``ArcballError`` if zero).
     """
     w, x, y, z = quat_normalize(q)
-    s = math.sqrt(x * x + y * y)
+    s = math.hypot(x, y)  # not sqrt(x*x + y*y): that loses p0's unit length for tiny x, y
     if s == 0.0:
         p0x, p0y = 0.0, 1.0
     else:
@@ -410,6 +415,10 @@ def arc_points(p0: Sequence[float], p1: Sequence[float], n: int) -> list[Point]:
         f0 = math.sin(omega * (n - 1) / n) / sin_o
         f1 = math.sin(omega / n) / sin_o
         second = (ax * f0 + bx * f1, ay * f0 + by * f1, az * f0 + bz * f1)
+        # Dividing by a small sin W loses digits for nearly opposite points;
+        # a unit seed keeps every point of the recurrence on the sphere.
+        sn = math.sqrt(second[0] * second[0] + second[1] * second[1] + second[2] * second[2])
+        second = (second[0] / sn, second[1] / sn, second[2] / sn)
     elif cos_o > 0.0:
         return [(ax, ay, az)] * n + [end]
     else:
@@ -619,7 +628,7 @@ class Arcball:
             s = 1.0 / d
             return (px * s, py * s, 0.0)
         if r2 == _INF:
-            return _far_silhouette(x - self._cx, y - self._cy)
+            return _far_silhouette(x, y, self._cx, self._cy)
         return None
 
     def nearest(self, x: float, y: float) -> int | None:
@@ -681,17 +690,18 @@ class Arcball:
             px, py, pz = _constrain(px, py, pz, axis[0], axis[1], axis[2])
         self._p1 = (px, py, pz)
         ax, ay, az = self._p0
-        # q = [dot(p0, p), cross(p0, p)], normalized: then a return to p0
-        # gives exactly (1, 0, 0, 0) and the product below returns qstart exactly.
+        # q = [dot(p0, p), cross(p0, p)], normalized by dividing: a return
+        # to p0 gives w = d/d = 1 and a zero vector exactly, so the product
+        # below gives back qstart exactly (no hysteresis, to the last bit).
         w = ax * px + ay * py + az * pz
         x = ay * pz - az * py
         y = az * px - ax * pz
         z = ax * py - ay * px
-        s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
-        w *= s
-        x *= s
-        y *= s
-        z *= s
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        w /= n
+        x /= n
+        y /= n
+        z /= n
         if self._detent is not None:
             w, x, y, z = snap_to_detent((w, x, y, z), self._detent)
         bw, bx, by, bz = self._qstart
@@ -787,7 +797,7 @@ def _map_rows(xy: np.ndarray, center: Sequence[float], radius: float, wrap: bool
     far = r2 == np.inf
     if far.any():
         for i in np.flatnonzero(far):
-            out[i] = _far_silhouette(float(xy[i, 0]) - cx, float(xy[i, 1]) - cy)
+            out[i] = _far_silhouette(float(xy[i, 0]), float(xy[i, 1]), cx, cy)
     bad = np.isnan(r2)
     if bad.any():
         if good is None:
@@ -895,10 +905,11 @@ def quat_mul_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def quat_normalize_batch(q: np.ndarray) -> np.ndarray:
     """``quat_normalize`` row by row (N, 4).  Raises ``ArcballError`` if any row is zero or non-finite."""
     q = np.asarray(q, dtype=np.float64)
-    n2 = np.einsum("...i,...i->...", q, q)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n2 = w * w + x * x + y * y + z * z
     if not (np.all(n2 > 0.0) and np.all(n2 < np.inf)):
         raise ArcballError("quaternions must be non-zero and finite")
-    return q * (1.0 / np.sqrt(n2))[..., None]
+    return q / np.sqrt(n2)[..., None]
 
 
 def _snap_batch(q: np.ndarray, detent: float) -> np.ndarray:
