@@ -16,6 +16,9 @@ from arcball_hid.errors import ArcballHidError, ConfigError
 # Order here is the order in --help.
 COMMAND_MODULES: tuple[str, ...] = (
     "demo",
+    "run",
+    "subscribe",
+    "ctl",
 )
 
 

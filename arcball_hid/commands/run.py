@@ -1,0 +1,78 @@
+"""``arcball-hid run``: the daemon (see ``arcball_hid.daemon``).
+
+With no ``--device`` and no device in the config it runs on the built-in
+simulator (``sim``: a trackball playing a demo gesture over a pty), so it works
+on any machine.  ``--show`` also prints the live stream from the same process
+(a subscriber on the daemon's own socket), and ``--duration`` bounds the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+
+from arcball_hid.commands.subscribe import FORMATS, format_message
+
+NAME = "run"
+HELP = "run the daemon: read the devices and publish their orientation on the local socket"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", default=None, help="config file (default: built-in defaults)")
+    parser.add_argument("--device", action="append", default=[], metavar="SPEC",
+                        help="device URL, or NAME=URL (repeatable; replaces the config's devices; "
+                        "default: sim)")
+    parser.add_argument("--socket", metavar="PATH", default="", help="Unix socket path (overrides the config)")
+    parser.add_argument("--state", metavar="FILE", default="", help="state file (overrides the config)")
+    parser.add_argument("--tcp", metavar="HOST:PORT", default="", help="also listen on TCP (loopback)")
+    parser.add_argument("--show", action="store_true", help="also print the live orientation stream")
+    parser.add_argument("--show-rate", type=float, default=10.0, metavar="HZ",
+                        help="messages per second per device printed by --show (default: 10)")
+    parser.add_argument("--format", choices=FORMATS, default="text", help="--show output format (default: text)")
+    parser.add_argument("--duration", type=float, default=0.0, metavar="S",
+                        help="stop after S seconds (default: run until SIGTERM/SIGINT)")
+    parser.add_argument("--log-format", choices=("logfmt", "json"), default="logfmt",
+                        help="stderr log format (default: logfmt key=value)")
+    parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default=None,
+                        help="overrides the config's daemon.log_level")
+
+
+def run(args: argparse.Namespace) -> int:
+    from arcball_hid.daemon import Options, resolve_config, run_daemon, setup_logging
+
+    options = Options(
+        config_path=args.config,
+        devices=tuple(args.device),
+        socket=args.socket,
+        state_file=args.state,
+        tcp=args.tcp,
+    )
+    config = resolve_config(options)  # ConfigError -> exit 2 (cli.main)
+    setup_logging(args.log_level or config.daemon.log_level, args.log_format)
+    if args.show_rate <= 0:
+        print("arcball-hid run: --show-rate must be positive", file=sys.stderr)
+        return 2
+
+    async def companion(daemon) -> None:  # type: ignore[no-untyped-def]
+        if not args.show:
+            await asyncio.sleep(args.duration)
+            return
+        from arcball_hid.client import AsyncClient
+
+        async def show() -> None:
+            async with AsyncClient(daemon.socket_path, timeout=None) as client:
+                async for msg in client.subscribe(rate=args.show_rate):
+                    sys.stdout.write(format_message(msg, args.format) + "\n")
+                    sys.stdout.flush()
+
+        if args.duration > 0:
+            try:
+                await asyncio.wait_for(show(), args.duration)
+            except asyncio.TimeoutError:
+                pass
+        else:
+            await show()
+
+    use_companion = args.show or args.duration > 0
+    return asyncio.run(run_daemon(config, options, companion=companion if use_companion else None))

@@ -1,0 +1,122 @@
+"""``arcball-hid subscribe``: print the daemon's orientation stream (the ``gpspipe`` of arcball-hid).
+
+Formats (``--format``):
+
+* ``json`` (default): the protocol's own lines, unchanged, one per message;
+* ``text``: one human-readable line per message;
+* ``euler``: ``device seq t x y z`` with the angles in degrees, static-axes
+  x-y-z (R = Rz·Ry·Rx; the same numbers as ``transformations.euler_from_quaternion(q, "sxyz")``);
+* ``matrix``: ``device seq t`` followed by the 3x3 rotation matrix, row-major.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+
+from arcball_hid import wire
+
+NAME = "subscribe"
+HELP = "print the live orientation stream of a running daemon"
+FORMATS = ("json", "text", "euler", "matrix")
+
+
+def rotation_matrix(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
+    """Unit quaternion [w, x, y, z] -> 3x3 rotation matrix (rows), acting on column vectors."""
+    w, x, y, z = q
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+def euler_xyz(q: Sequence[float]) -> tuple[float, float, float]:
+    """Static-axes x, y, z angles in radians (R = Rz(az)·Ry(ay)·Rx(ax))."""
+    m = rotation_matrix(q)
+    cy = math.hypot(m[0][0], m[1][0])
+    if cy > 1e-9:
+        return (math.atan2(m[2][1], m[2][2]), math.atan2(-m[2][0], cy), math.atan2(m[1][0], m[0][0]))
+    return (math.atan2(-m[1][2], m[1][1]), math.atan2(-m[2][0], cy), 0.0)  # gimbal lock: put it all in x
+
+
+def format_message(msg: wire.OrientationMessage, fmt: str) -> str:
+    """One stream message as one line of output in ``fmt`` (one of FORMATS)."""
+    if fmt == "json":
+        return json.dumps(msg.to_json(), separators=(",", ":"))
+    head = f"{msg.device} {msg.seq} {msg.t:.6f}"
+    if fmt == "euler":
+        return head + " " + " ".join(f"{math.degrees(a):+.3f}" for a in euler_xyz(msg.q))
+    if fmt == "matrix":
+        return head + " " + " ".join(f"{v:+.6f}" for row in rotation_matrix(msg.q) for v in row)
+    q = " ".join(f"{c:+.5f}" for c in msg.q)
+    ax, ay, az = (math.degrees(a) for a in euler_xyz(msg.q))
+    extra = ""
+    if msg.dragging:
+        extra += "  dragging"
+    if msg.axis is not None:
+        extra += "  axis=(" + ", ".join(f"{c:+.2f}" for c in msg.axis) + ")"
+    return (
+        f"{msg.device:<10} #{msg.seq:<7d} t={msg.t:9.3f}s  q=[{q}]  "
+        f"xyz=({ax:+7.2f}, {ay:+7.2f}, {az:+7.2f})deg{extra}"
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--socket", metavar="PATH", default=None,
+                        help="daemon socket (default: $ARCBALL_HID_SOCKET or $XDG_RUNTIME_DIR/arcball-hid.sock; "
+                        "tcp:HOST:PORT for TCP)")
+    parser.add_argument("--device", action="append", default=None, metavar="NAME",
+                        help="only this device (repeatable; default: all)")
+    parser.add_argument("--rate", type=float, default=None, metavar="HZ",
+                        help="at most this many messages per second per device (default: every update)")
+    parser.add_argument("--format", choices=FORMATS, default="json", help="output format (default: json)")
+    parser.add_argument("--count", type=int, default=0, metavar="N", help="stop after N messages (0 = never)")
+    parser.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0 = never)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from arcball_hid.client import Client
+
+    if args.rate is not None and not args.rate > 0:
+        print("arcball-hid subscribe: --rate must be positive", file=sys.stderr)
+        return 2
+    deadline = time.monotonic() + args.duration if args.duration > 0 else None
+    timeout = min(1.0, args.duration) if deadline else None
+    try:
+        client = Client(args.socket, timeout=timeout if timeout else 5.0)
+        client.connect()
+    except OSError as exc:
+        print(f"arcball-hid subscribe: cannot connect to the daemon at {args.socket or 'the default socket'}: {exc}",
+              file=sys.stderr)
+        return 1
+    client.timeout = timeout
+    if client._sock is not None:
+        client._sock.settimeout(timeout)
+    shown = 0
+    out = sys.stdout
+    try:
+        stream = client.subscribe(devices=args.device, rate=args.rate)
+        while True:
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            try:
+                msg = next(stream)
+            except TimeoutError:
+                stream = client.messages()
+                continue
+            out.write(format_message(msg, args.format) + "\n")
+            out.flush()
+            shown += 1
+            if args.count and shown >= args.count:
+                break
+    except ConnectionError as exc:
+        print(f"arcball-hid subscribe: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        client.close()
+    return 0

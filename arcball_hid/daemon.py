@@ -1,0 +1,538 @@
+"""The daemon: config -> sources -> decoder -> pipeline -> server, on one asyncio loop.
+
+One ``DeviceRunner`` per configured device, each with its own source, decoder,
+pipeline (so its own Arcball) and name.  The flow of one report::
+
+    source.events()  ->  RawReport  ->  PointerDecoder.decode()  ->  PointerReport
+                     ->  Pipeline.feed()  ->  Orientation  ->  Server.publish()  (+ state file)
+
+Rules:
+
+* The device side never waits for a subscriber: ``Server.publish`` never
+  awaits, and the state file is written from a worker thread.
+* A device that goes away keeps its orientation; when it comes back (the
+  source reconnects by itself), a new pipeline starts from that orientation.
+  Subscribers stay connected throughout and see ``status`` change.
+* Bad input never stops the daemon: a report the decoder cannot use is
+  counted there; a device whose descriptor has nothing usable is reported in
+  ``status`` (state "unusable") and its reports are ignored; an exception in
+  one device's task is logged and the device restarted after a pause.
+* Signals: SIGTERM/SIGINT stop cleanly (state flushed, socket removed,
+  ``STOPPING=1``); SIGHUP reloads the config file: devices added, removed or
+  changed are started, stopped or restarted (keeping their orientation);
+  ``[daemon]`` changes other than ``log_level`` need a restart (logged).
+* The clock is read here, at the I/O edge, only to stamp ``set``/``reset``
+  and ``tick`` in the device's time base (its last report time plus the host
+  time elapsed since).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import os
+import signal
+import sys
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from arcball_hid import __version__, systemd
+from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
+from arcball_hid.errors import ArcballHidError, ConfigError, DescriptorError, SourceError
+from arcball_hid.paths import default_socket_path, default_state_path
+from arcball_hid.reports import Orientation, RawReport
+from arcball_hid.server import Server
+from arcball_hid.sources import open_source
+from arcball_hid.sources.base import Connected, Disconnected, Source
+from arcball_hid.state import StateFile
+
+log = logging.getLogger("arcball_hid.daemon")
+
+IDENTITY = (1.0, 0.0, 0.0, 0.0)
+TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
+RESTART_DELAY_S = 1.0
+
+
+# ---------------------------------------------------------------------------
+# Logging: key=value (logfmt) or JSON lines on stderr
+# ---------------------------------------------------------------------------
+
+
+class LogfmtFormatter(logging.Formatter):
+    """``ts=... level=info logger=arcball_hid.daemon msg="..."``, one record a line."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        ts = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created)) + f".{int(record.msecs):03d}Z"
+        msg = record.getMessage()
+        if record.exc_info:
+            msg += " | " + self.formatException(record.exc_info).replace("\n", " | ")
+        return f"ts={ts} level={record.levelname.lower()} logger={record.name} msg={json.dumps(msg)}"
+
+
+class JsonFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        body = {
+            "ts": record.created,
+            "level": record.levelname.lower(),
+            "logger": record.name,
+            "msg": record.getMessage(),
+        }
+        if record.exc_info:
+            body["exc"] = self.formatException(record.exc_info)
+        return json.dumps(body)
+
+
+def setup_logging(level: str = "info", fmt: str = "logfmt") -> None:
+    """Route the package's logs to stderr in ``fmt`` ("logfmt" or "json")."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(JsonFormatter() if fmt == "json" else LogfmtFormatter())
+    root = logging.getLogger("arcball_hid")
+    for old in list(root.handlers):
+        root.removeHandler(old)
+    root.addHandler(handler)
+    root.setLevel(level.upper())
+    root.propagate = False
+
+
+# ---------------------------------------------------------------------------
+# One device
+# ---------------------------------------------------------------------------
+
+
+class DeviceRunner:
+    """One device's source, decoder and pipeline, and the state the daemon shows for it.
+
+    ``state`` is one of: "starting", "connected", "disconnected", "unusable"
+    (connected but nothing decodable), "error" (the URL cannot be opened at all).
+    """
+
+    def __init__(self, daemon: Daemon, config: DeviceConfig, orientation: tuple[float, float, float, float]) -> None:
+        self.daemon = daemon
+        self.config = config
+        self.name = config.name
+        self.orientation = Orientation(t_us=0, device=self.name, q=orientation)
+        self.state = "starting"
+        self.reason = ""
+        self.source: Source | None = None
+        self.decoder: Any = None
+        self.pipeline: Any = None
+        self.info: Any = None
+        self.counters = {"reports": 0, "decoded": 0, "published": 0, "undecoded": 0, "errors": 0}
+        self._task: asyncio.Task[None] | None = None
+        self._tick_task: asyncio.Task[None] | None = None
+        self._last_t_us = 0
+        self._last_host_ns = time.monotonic_ns()
+        self._lost_seen = 0
+
+    # -- lifecycle --------------------------------------------------------------
+    def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run(), name=f"device:{self.name}")
+
+    async def stop(self) -> None:
+        for task in (self._tick_task, self._task):
+            if task is not None:
+                task.cancel()
+        for task in (self._tick_task, self._task):
+            if task is not None:
+                try:
+                    await task
+                except (asyncio.CancelledError, Exception):
+                    pass
+        self._task = self._tick_task = None
+        if self.source is not None:
+            try:
+                await self.source.close()
+            except Exception:  # a backend's close must not stop the shutdown
+                log.exception("device=%s close failed", self.name)
+            self.source = None
+
+    async def _run(self) -> None:
+        while True:
+            try:
+                self.source = open_source(self.config.url)
+            except SourceError as exc:
+                self.state, self.reason = "error", str(exc)
+                log.error("device=%s url=%s cannot open: %s", self.name, self.config.url, exc)
+                return
+            try:
+                async for event in self.source.events():
+                    if isinstance(event, RawReport):
+                        self._on_report(event)
+                    elif isinstance(event, Connected):
+                        self._on_connected(event)
+                    elif isinstance(event, Disconnected):
+                        self._on_disconnected(event)
+                return
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # a bug in a stage: log it, keep the daemon, restart the device
+                self.counters["errors"] += 1
+                self.state, self.reason = "disconnected", f"internal error: {exc!r}"
+                log.exception("device=%s failed; restarting in %.1fs", self.name, RESTART_DELAY_S)
+                try:
+                    await self.source.close()
+                except Exception:
+                    pass
+                await asyncio.sleep(RESTART_DELAY_S)
+
+    # -- events -----------------------------------------------------------------
+    def _on_connected(self, event: Connected) -> None:
+        from arcball_hid.hidspec.decode import PointerDecoder
+        from arcball_hid.pipeline import Pipeline
+
+        self.info = event.info
+        try:
+            self.decoder = PointerDecoder(event.info.report_descriptor)
+            settings = self.config.settings_for(event.info)
+        except (DescriptorError, ConfigError) as exc:
+            self.decoder = self.pipeline = None
+            self.state, self.reason = "unusable", str(exc)
+            log.error("device=%s name=%r unusable: %s", self.name, event.info.name, exc)
+            return
+        self.pipeline = Pipeline(self.name, self.decoder.axes, settings, orientation=self.orientation.q)
+        self._lost_seen = self._source_lost()
+        self.state, self.reason = "connected", ""
+        log.info(
+            "device=%s connected name=%r vid=%04x pid=%04x axes=%s",
+            self.name, event.info.name, event.info.vendor_id, event.info.product_id, ",".join(self.decoder.axes),
+        )
+        if self._tick_task is None or self._tick_task.done():
+            self._tick_task = asyncio.get_running_loop().create_task(self._tick_loop(), name=f"tick:{self.name}")
+
+    def _on_disconnected(self, event: Disconnected) -> None:
+        was = self.state
+        self.state, self.reason = "disconnected", event.reason
+        self.pipeline = None
+        if was != "disconnected":
+            log.warning("device=%s disconnected reason=%r", self.name, event.reason)
+
+    def _on_report(self, raw: RawReport) -> None:
+        self.counters["reports"] += 1
+        self._last_t_us = raw.t_us
+        self._last_host_ns = time.monotonic_ns()
+        if self.pipeline is None:
+            return
+        lost = self._source_lost()
+        if lost > self._lost_seen:
+            self.pipeline.note_losses(lost - self._lost_seen)
+            self._lost_seen = lost
+        report = self.decoder.decode(raw)
+        if report is None:
+            self.counters["undecoded"] += 1
+            return
+        self.counters["decoded"] += 1
+        o = self.pipeline.feed(report)
+        if o is not None:
+            self._publish(o)
+
+    def _source_lost(self) -> int:
+        return int(self.source.counters.get("lost", 0)) if self.source is not None else 0
+
+    async def _tick_loop(self) -> None:
+        while True:
+            await asyncio.sleep(TICK_INTERVAL_S)
+            if self.pipeline is not None:
+                o = self.pipeline.tick(self.device_time_us())
+                if o is not None:
+                    self._publish(o)
+
+    def device_time_us(self) -> int:
+        """Now, in the device's time base: its last report time plus host time since."""
+        return self._last_t_us + (time.monotonic_ns() - self._last_host_ns) // 1000
+
+    def _publish(self, o: Orientation) -> None:
+        self.orientation = o
+        self.counters["published"] += 1
+        self.daemon.server.publish(o)
+        self.daemon.state.update(self.name, o.q)
+
+    # -- commands from the socket -----------------------------------------------
+    def set_orientation(self, q: tuple[float, float, float, float]) -> Orientation:
+        t = self.device_time_us()
+        if self.pipeline is not None:
+            o = self.pipeline.set_orientation(q, t)
+        else:
+            o = Orientation(t_us=t, device=self.name, q=q)
+        self.orientation = o
+        self.daemon.state.update(self.name, o.q)
+        return o
+
+    def reset(self) -> Orientation:
+        if self.pipeline is not None:
+            o = self.pipeline.reset(self.device_time_us())
+            self.orientation = o
+            self.daemon.state.update(self.name, o.q)
+            return o
+        return self.set_orientation(IDENTITY)
+
+    def status(self) -> dict[str, Any]:
+        body: dict[str, Any] = {
+            "name": self.name,
+            "url": self.config.url,
+            "state": self.state,
+            "connected": self.state == "connected",
+            "reason": self.reason,
+            "counters": dict(self.counters),
+            "transport": dict(self.source.counters) if self.source is not None else {},
+        }
+        if self.info is not None:
+            body["info"] = {
+                "name": self.info.name,
+                "vendor_id": self.info.vendor_id,
+                "product_id": self.info.product_id,
+                "bus": self.info.bus,
+            }
+        if self.decoder is not None:
+            body["decoder"] = dict(getattr(self.decoder, "counters", {}))
+        if self.pipeline is not None:
+            try:
+                body["pipeline"] = self.pipeline.status()
+            except Exception:  # status must never take the daemon down
+                log.exception("device=%s pipeline.status failed", self.name)
+        return body
+
+
+# ---------------------------------------------------------------------------
+# The daemon
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Options:
+    """What ``arcball-hid run`` passes in (command-line overrides of the config file)."""
+
+    config_path: str | None = None
+    devices: tuple[str, ...] = ()
+    socket: str = ""
+    state_file: str = ""
+    tcp: str = ""
+
+
+def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
+    """``--device`` specs (``URL`` or ``NAME=URL``) -> a Config with those devices and ``base``'s daemon keys.
+
+    A device without a name is named after its scheme (``sim``, ``serial``, ...),
+    with ``-2``, ``-3`` on repeats.  Raises ConfigError like a config file would.
+    """
+    tables: list[dict[str, Any]] = []
+    used: set[str] = set()
+    for spec in specs:
+        name, sep, url = spec.partition("=")
+        if not sep or any(c in name for c in ":?/") or not name:
+            name, url = "", spec
+        if not name:
+            scheme = url.split(":", 1)[0].split("?", 1)[0] or "device"
+            name, n = scheme, 2
+            while name in used:
+                name, n = f"{scheme}-{n}", n + 1
+        used.add(name)
+        tables.append({"name": name, "url": url})
+    checked = config_from_dict({"device": tables}, path="--device")
+    return replace(base, devices=checked.devices)
+
+
+def resolve_config(options: Options) -> Config:
+    """Load the config file (or the built-in defaults) and apply the command-line options."""
+    config = load_config(options.config_path)
+    if options.devices:
+        config = device_specs_to_config(options.devices, config)
+    elif not config.devices:
+        config = device_specs_to_config(["sim"], config)
+    daemon = config.daemon
+    if options.socket:
+        daemon = replace(daemon, socket=options.socket)
+    if options.state_file:
+        daemon = replace(daemon, state_file=options.state_file)
+    if options.tcp:
+        try:
+            daemon = replace(daemon, tcp=options.tcp)
+        except ValueError as exc:
+            raise ConfigError(str(exc), path="--tcp") from None
+    return replace(config, daemon=daemon)
+
+
+class Daemon:
+    """The running service.  Call order: ``await start()``, then ``await wait()`` (returns after
+    ``request_stop()`` or a signal), then ``await stop()``.  ``run_daemon`` does all three."""
+
+    def __init__(self, config: Config, options: Options | None = None) -> None:
+        self.config = config
+        self.options = options or Options()
+        self.socket_path = Path(config.daemon.socket) if config.daemon.socket else default_socket_path()
+        self.state = StateFile(
+            Path(config.daemon.state_file) if config.daemon.state_file else default_state_path(),
+            config.daemon.state_interval_ms,
+        )
+        self.server = Server(self, max_line_bytes=config.daemon.max_line_bytes)
+        self.devices: dict[str, DeviceRunner] = {}
+        self._stop = asyncio.Event()
+        self._state_task: asyncio.Task[None] | None = None
+        self._reloading = False
+
+    # -- server.Controller ------------------------------------------------------
+    def device_names(self) -> list[str]:
+        return list(self.devices)
+
+    def orientation(self, device: str) -> Orientation:
+        return self.devices[device].orientation
+
+    def set_orientation(self, device: str, q: tuple[float, float, float, float]) -> Orientation:
+        return self.devices[device].set_orientation(q)
+
+    def reset(self, device: str) -> Orientation:
+        return self.devices[device].reset()
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "pid": os.getpid(),
+            "config": self.config.path,
+            "state_file": str(self.state.path),
+            "state": dict(self.state.counters),
+            "devices": [d.status() for d in self.devices.values()],
+        }
+
+    # -- lifecycle --------------------------------------------------------------
+    async def start(self) -> None:
+        """Restore state, listen, start the devices.  Raises ArcballHidError (e.g. socket in use)."""
+        restored = self.state.load()
+        if restored:
+            log.info("state restored file=%s devices=%s", self.state.path, ",".join(sorted(restored)))
+        inherited = systemd.listen_fds()
+        if inherited:
+            for sock in inherited:
+                await self.server.adopt(sock)
+        else:
+            d = self.config.daemon
+            await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group)
+        if self.config.daemon.tcp:
+            host, _, port = self.config.daemon.tcp.rpartition(":")
+            await self.server.listen_tcp(host.strip("[]"), int(port), allow_remote=self.config.daemon.tcp_allow_remote)
+        for dev in self.config.devices:
+            self._add_device(dev)
+        self._state_task = asyncio.get_running_loop().create_task(self._state_loop(), name="state")
+        self._install_signals()
+        log.info(
+            "started version=%s pid=%d socket=%s devices=%s",
+            __version__, os.getpid(), ",".join(self.server.addresses), ",".join(self.devices),
+        )
+        systemd.notify(f"READY=1\nSTATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+
+    def _add_device(self, dev: DeviceConfig) -> None:
+        q = self.state.orientations.get(dev.name, IDENTITY)
+        runner = DeviceRunner(self, dev, q)
+        self.devices[dev.name] = runner
+        runner.start()
+
+    def _install_signals(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            loop.add_signal_handler(signal.SIGTERM, self.request_stop, "SIGTERM")
+            loop.add_signal_handler(signal.SIGINT, self.request_stop, "SIGINT")
+            loop.add_signal_handler(signal.SIGHUP, self.request_reload)
+        except (NotImplementedError, RuntimeError, ValueError):  # not the main thread (tests) or no signals
+            log.debug("signal handlers not installed (not in the main thread)")
+
+    def request_stop(self, why: str = "request") -> None:
+        log.info("stopping reason=%s", why)
+        self._stop.set()
+
+    def request_reload(self) -> None:
+        if not self._reloading:
+            asyncio.get_running_loop().create_task(self.reload(), name="reload")
+
+    async def wait(self) -> None:
+        await self._stop.wait()
+
+    async def stop(self) -> None:
+        systemd.notify("STOPPING=1")
+        for runner in list(self.devices.values()):
+            await runner.stop()
+        if self._state_task is not None:
+            self._state_task.cancel()
+            try:
+                await self._state_task
+            except asyncio.CancelledError:
+                pass
+        self.state.flush(time.monotonic_ns())
+        await self.server.close()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            try:
+                loop.remove_signal_handler(sig)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass
+        log.info("stopped")
+
+    async def reload(self) -> None:
+        """SIGHUP: re-read the config file; start/stop/restart the devices that changed."""
+        self._reloading = True
+        try:
+            try:
+                new = resolve_config(self.options)
+            except ArcballHidError as exc:
+                log.error("reload failed, keeping the running config: %s", exc)
+                return
+            if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
+                log.warning("reload: [daemon] settings other than log_level take effect after a restart")
+            logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
+            old = {d.name: d for d in self.config.devices}
+            fresh = {d.name: d for d in new.devices}
+            for name in list(self.devices):
+                if name not in fresh or fresh[name] != old.get(name):
+                    runner = self.devices.pop(name)
+                    self.state.update(name, runner.orientation.q)
+                    await runner.stop()
+            for name, dev in fresh.items():
+                if name not in self.devices:
+                    self._add_device(dev)
+            self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
+            log.info("reloaded devices=%s", ",".join(self.devices))
+            systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+        finally:
+            self._reloading = False
+
+    async def _state_loop(self) -> None:
+        interval = self.state.interval_ns / 1e9
+        while True:
+            await asyncio.sleep(interval)
+            now = time.monotonic_ns()
+            if self.state.due(now):
+                data = self.state.snapshot()
+                # fsync may take milliseconds: never on the loop the devices run on.
+                await asyncio.to_thread(self.state.write, data)
+                self.state.written(now)
+
+
+async def run_daemon(
+    config: Config,
+    options: Options | None = None,
+    *,
+    companion: Callable[[Daemon], Awaitable[None]] | None = None,
+) -> int:
+    """Start, serve until stopped (signal, ``request_stop``, or ``companion`` returning), stop.
+
+    ``companion(daemon)`` runs beside the daemon in the same loop (``run --show``
+    prints the stream with it); when it returns the daemon stops.  Returns 0.
+    """
+    daemon = Daemon(config, options)
+    await daemon.start()
+    extra = asyncio.get_running_loop().create_task(companion(daemon)) if companion is not None else None
+    if extra is not None:
+        extra.add_done_callback(lambda _t: daemon.request_stop("done"))
+    try:
+        await daemon.wait()
+    finally:
+        if extra is not None and not extra.done():
+            extra.cancel()
+            try:
+                await extra
+            except (asyncio.CancelledError, Exception):
+                pass
+        await daemon.stop()
+    if extra is not None and not extra.cancelled() and extra.exception() is not None:
+        raise extra.exception()  # type: ignore[misc]
+    return 0
