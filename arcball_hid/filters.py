@@ -1,0 +1,196 @@
+"""Jitter removal on the cursor position, without lag in motion.
+
+Rules of this module (libinput's ``filter.h`` is the model: a swappable stage,
+time always an argument):
+
+* Time is passed in as ``t_us`` (integer microseconds); nothing here reads a
+  clock.  A time that does not advance (duplicated or reordered reports) never
+  divides by zero: the stage keeps its output for that step.
+* ``Filter`` is the protocol of a 2-D position filter; ``OneEuroFilter`` is
+  Casiez, Roussel and Vogel's 1-euro filter (CHI 2012) with one speed for
+  both axes (so a diagonal motion is not distorted); ``NoFilter`` passes through.
+* ``DeadBand`` works on integer counts: the output holds until the input has
+  moved more than ``band`` counts on an axis, then jumps to the input exactly.
+  ``band = 2`` holds through +-1 count of sensor jitter.
+* ``PositionFilter`` is the chain the pipeline uses: dead band (counts), then
+  the frame's conversion to radii, then the 1-euro filter, and a *settle* rule:
+  when the counts have not changed for ``settle_ms`` the output snaps to the
+  exact position (so a gesture always ends exactly where the counts say, and a
+  device at rest shows no drift at all).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+from arcball_hid.config import FilterSettings
+from arcball_hid.coords import Counts, Cursor, SensorFrame
+
+_TWO_PI = 2.0 * math.pi
+
+
+class Filter(Protocol):
+    """A 2-D position filter.  Call ``reset`` to start, then ``filter`` per sample."""
+
+    def filter(self, x: float, y: float, t_us: int) -> tuple[float, float]:
+        """The filtered position after the sample (x, y) at ``t_us``."""
+
+    def reset(self, x: float, y: float, t_us: int) -> None:
+        """Forget the past: the output is (x, y) from ``t_us`` on."""
+
+
+class NoFilter:
+    """The identity filter (``filter.enabled = false``)."""
+
+    __slots__ = ()
+
+    def filter(self, x: float, y: float, t_us: int) -> tuple[float, float]:
+        return x, y
+
+    def reset(self, x: float, y: float, t_us: int) -> None:
+        return None
+
+
+def smoothing_factor(cutoff_hz: float, dt_s: float) -> float:
+    """alpha of an exponential low-pass with cutoff ``cutoff_hz`` for a step of ``dt_s``."""
+    tau = 1.0 / (_TWO_PI * cutoff_hz)
+    return 1.0 / (1.0 + tau / dt_s)
+
+
+class OneEuroFilter:
+    """The 1-euro filter on a 2-D position (positions in radii, speeds in radii/s).
+
+    cutoff = ``min_cutoff_hz`` + ``beta`` * speed, where speed is the low-passed
+    (``d_cutoff_hz``) magnitude of the velocity: slow motion is smoothed hard,
+    fast motion passes with little lag.
+    """
+
+    __slots__ = ("min_cutoff_hz", "beta", "d_cutoff_hz", "_t", "_x", "_y", "_dx", "_dy")
+
+    def __init__(self, min_cutoff_hz: float = 1.0, beta: float = 0.0, d_cutoff_hz: float = 1.0) -> None:
+        if not (min_cutoff_hz > 0 and d_cutoff_hz > 0 and beta >= 0):
+            raise ValueError("1-euro filter: min_cutoff_hz and d_cutoff_hz must be > 0, beta >= 0")
+        self.min_cutoff_hz = float(min_cutoff_hz)
+        self.beta = float(beta)
+        self.d_cutoff_hz = float(d_cutoff_hz)
+        self._t: int | None = None
+        self._x = self._y = 0.0
+        self._dx = self._dy = 0.0
+
+    def reset(self, x: float, y: float, t_us: int) -> None:
+        self._t = t_us
+        self._x, self._y = x, y
+        self._dx = self._dy = 0.0
+
+    def filter(self, x: float, y: float, t_us: int) -> tuple[float, float]:
+        if self._t is None:
+            self.reset(x, y, t_us)
+            return x, y
+        dt = (t_us - self._t) * 1e-6
+        if dt <= 0.0:
+            return self._x, self._y  # no time passed (or a reordered report): keep the output
+        self._t = t_us
+        # Velocity against the previous *filtered* value, as in the paper.
+        ad = 1.0 / (1.0 + 1.0 / (_TWO_PI * self.d_cutoff_hz * dt))
+        self._dx += ad * ((x - self._x) / dt - self._dx)
+        self._dy += ad * ((y - self._y) / dt - self._dy)
+        cutoff = self.min_cutoff_hz + self.beta * math.hypot(self._dx, self._dy)
+        a = 1.0 / (1.0 + 1.0 / (_TWO_PI * cutoff * dt))
+        self._x += a * (x - self._x)
+        self._y += a * (y - self._y)
+        return self._x, self._y
+
+
+class DeadBand:
+    """Integer dead band with hysteresis: holds until the input leaves ``band`` counts."""
+
+    __slots__ = ("band", "x", "y")
+
+    def __init__(self, band: int) -> None:
+        if band < 0:
+            raise ValueError("dead band must be >= 0 counts")
+        self.band = int(band)
+        self.x = 0
+        self.y = 0
+
+    def reset(self, x: int, y: int) -> None:
+        self.x, self.y = x, y
+
+    def filter(self, x: int, y: int) -> tuple[int, int]:
+        """The held position after input (x, y); jumps to the input exactly when it leaves the band."""
+        if abs(x - self.x) > self.band or abs(y - self.y) > self.band:
+            self.x, self.y = x, y
+        return self.x, self.y
+
+
+class PositionFilter:
+    """Dead band -> counts to radii -> 1-euro, with the settle rule (see the module rules).
+
+    Call ``reset(counts, t_us)`` when the cursor jumps (start, return to center),
+    ``feed(counts, t_us)`` per report, ``tick(t_us)`` when time passes without
+    reports.  ``held`` is the dead-banded integer position: a change of it is
+    what the clutch calls motion.
+    """
+
+    __slots__ = ("frame", "settings", "band", "euro", "settle_us", "raw", "held", "out",
+                 "_t_raw", "_t_held", "_snapped")
+
+    def __init__(self, settings: FilterSettings, frame: SensorFrame) -> None:
+        self.frame = frame
+        self.settings = settings
+        self.band = DeadBand(settings.dead_band)
+        self.euro: Filter = (OneEuroFilter(settings.min_cutoff_hz, settings.beta, settings.d_cutoff_hz)
+                             if settings.enabled else NoFilter())
+        self.settle_us = int(round(settings.settle_ms * 1000))
+        self.reset(Counts(0, 0), 0)
+
+    def reset(self, counts: Counts, t_us: int) -> Cursor:
+        self.raw = counts
+        self.band.reset(counts.x, counts.y)
+        self.held = counts
+        self.out = self.frame.to_cursor(counts)
+        self.euro.reset(self.out.x, self.out.y, t_us)
+        self._t_raw = self._t_held = t_us
+        self._snapped = True
+        return self.out
+
+    def feed(self, counts: Counts, t_us: int) -> Cursor:
+        """The filtered cursor after new counts at ``t_us``."""
+        if counts != self.raw:
+            self.raw = counts
+            self._t_raw = t_us
+        return self._update(t_us)
+
+    def tick(self, t_us: int) -> Cursor | None:
+        """Time passes without reports: the new output if the settle rule changed it, else None."""
+        if self._snapped:
+            return None
+        before = self.out
+        out = self._update(t_us, sample=False)
+        return out if out != before else None
+
+    def _update(self, t_us: int, sample: bool = True) -> Cursor:
+        raw = self.raw
+        still = t_us - self._t_raw >= self.settle_us
+        hx, hy = self.band.filter(raw.x, raw.y)
+        if still and (hx != raw.x or hy != raw.y):
+            # The counts have stayed put inside the band: that is where the device rests.
+            self.band.reset(raw.x, raw.y)
+            hx, hy = raw.x, raw.y
+        held = Counts(hx, hy)
+        if held != self.held:
+            self.held = held
+            self._t_held = t_us
+        target = self.frame.to_cursor(held)
+        if not self.settings.enabled or (still and held == raw) or t_us - self._t_held >= self.settle_us:
+            if not self._snapped or self.out != target:
+                self.euro.reset(target.x, target.y, t_us)
+            self.out = target
+            self._snapped = held == raw
+            return target
+        self._snapped = False
+        if sample:
+            x, y = self.euro.filter(target.x, target.y, t_us)
+            self.out = Cursor(x, y)
+        return self.out
