@@ -43,7 +43,7 @@ from typing import Any
 from arcball_hid import __version__, systemd
 from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
 from arcball_hid.errors import ArcballHidError, ConfigError, DescriptorError, SourceError
-from arcball_hid.paths import default_socket_path, default_state_path
+from arcball_hid.paths import default_config_path, default_socket_path, default_state_path
 from arcball_hid.reports import Orientation, RawReport
 from arcball_hid.server import Server
 from arcball_hid.sources import open_source
@@ -337,7 +337,10 @@ def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
 
 def resolve_config(options: Options) -> Config:
     """Load the config file (or the built-in defaults) and apply the command-line options."""
-    config = load_config(options.config_path)
+    path = options.config_path
+    if path is None and default_config_path().is_file():
+        path = str(default_config_path())
+    config = load_config(path)
     if options.devices:
         config = device_specs_to_config(options.devices, config)
     elif not config.devices:

@@ -8,6 +8,9 @@ Rules (the XDG Base Directory spec, as every desktop daemon reads it):
   creates with mode 0700, so another user cannot plant a socket there first.
 * state: ``$XDG_STATE_HOME/arcball-hid/state.json``, else
   ``~/.local/state/arcball-hid/state.json``.
+* user config: ``$XDG_CONFIG_HOME/arcball-hid/config.toml``, else
+  ``~/.config/arcball-hid/config.toml`` (read by ``run`` when it exists and no
+  ``--config`` is given).
 
 Both functions take the environment as an argument (default ``os.environ``) so
 tests never need to patch the process environment.  Nothing here touches the
@@ -50,6 +53,14 @@ def default_state_path(environ: Mapping[str, str] | None = None) -> Path:
     state_home = env.get("XDG_STATE_HOME", "")
     base = Path(state_home) if state_home else Path(env.get("HOME") or Path.home()) / ".local" / "state"
     return base / STATE_DIR_NAME / STATE_NAME
+
+
+def default_config_path(environ: Mapping[str, str] | None = None) -> Path:
+    """The user's config file ``run`` reads when no ``--config`` is given (if it exists)."""
+    env = os.environ if environ is None else environ
+    config_home = env.get("XDG_CONFIG_HOME", "")
+    base = Path(config_home) if config_home else Path(env.get("HOME") or Path.home()) / ".config"
+    return base / STATE_DIR_NAME / "config.toml"
 
 
 def ensure_private_dir(path: Path) -> None:

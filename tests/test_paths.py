@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from arcball_hid.paths import default_socket_path, default_state_path, ensure_private_dir
+from arcball_hid.paths import default_config_path, default_socket_path, default_state_path, ensure_private_dir
 
 
 def test_socket_env_wins():
@@ -33,3 +33,8 @@ def test_ensure_private_dir(tmp_path):
     ensure_private_dir(target)
     assert target.parent.is_dir()
     assert (target.parent.stat().st_mode & 0o777) == 0o700
+
+
+def test_config_path():
+    assert default_config_path({"XDG_CONFIG_HOME": "/c"}) == Path("/c/arcball-hid/config.toml")
+    assert default_config_path({"HOME": "/h"}) == Path("/h/.config/arcball-hid/config.toml")
