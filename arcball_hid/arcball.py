@@ -764,46 +764,76 @@ class Arcball:
 # Batch forms: the same arithmetic, same order, on numpy arrays
 
 
+# Rows per chunk: temporaries of 8192 floats (64 KiB) stay in cache, which
+# makes the batch forms several times faster than whole-array expressions.
+_CHUNK = 8192
+
+
+def _chunks(n: int):
+    for i in range(0, n, _CHUNK):
+        yield i, min(n, i + _CHUNK)
+
+
 def _map_rows(xy: np.ndarray, center: Sequence[float], radius: float, wrap: bool, good: np.ndarray | None) -> np.ndarray:
+    """Batch ``map_to_sphere`` (or ``Arcball._point`` with ``wrap``) into a new (N, 3) array.
+
+    Branch-free form of the scalar code with the same roundings: inside the
+    circle the scale ``1/sqrt(max(r2, 1))`` is exactly 1 and ``z =
+    sqrt(max(1 - r2, 0))`` is the paper's; outside the scale is
+    ``1/sqrt(r2)`` and ``z`` is exactly 0.  NaN rows raise unless ``good``
+    is given (then they get a placeholder the caller masks).
+    """
     cx, cy = (float(c) for c in center)
     n = xy.shape[0]
     out = np.empty((n, 3))
-    px = np.subtract(xy[:, 0], cx)
-    px /= radius
-    py = np.subtract(xy[:, 1], cy)
-    py /= radius
-    r2 = px * px
-    r2 += py * py
-    inside = r2 <= 1.0
-    if inside.all():
-        np.subtract(1.0, r2, out=r2)
-        np.sqrt(r2, out=r2)
-        out[:, 0] = px
-        out[:, 1] = py
-        out[:, 2] = r2
-        return out
-    with np.errstate(invalid="ignore", divide="ignore"):
-        d = np.sqrt(r2)
+    r2 = np.empty(_CHUNK)
+    t = np.empty(_CHUNK)
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd positions: handled in _map_outside
+        _map_chunks(xy, cx, cy, radius, wrap, good, out, r2, t)
+    return out
+
+
+def _map_chunks(xy, cx, cy, radius, wrap, good, out, r2, t) -> None:
+    for i, j in _chunks(xy.shape[0]):
+        m = j - i
+        px, py, pz = out[i:j, 0], out[i:j, 1], out[i:j, 2]
+        r2m, tm = r2[:m], t[:m]
+        np.subtract(xy[i:j, 0], cx, out=px)
+        px /= radius
+        np.subtract(xy[i:j, 1], cy, out=py)
+        py /= radius
+        np.multiply(px, px, out=r2m)
+        np.multiply(py, py, out=tm)
+        r2m += tm
+        if not r2m.max() <= 1.0:
+            _map_outside(xy[i:j], i, cx, cy, r2m, px, py, pz, wrap, good)
+            continue
+        np.subtract(1.0, r2m, out=tm)
+        np.sqrt(tm, out=pz)
+
+
+def _map_outside(xy, first_row, cx, cy, r2, px, py, pz, wrap, good) -> None:
+    """The rest of ``_map_rows`` for a chunk with points outside the circle (or bad ones)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         if wrap:
+            d = np.sqrt(r2)
             f = np.fmod(d + 1.0, 2.0) - 1.0
+            inside = r2 <= 1.0
             k = np.where(inside, 1.0, f / d)
-            z = np.sqrt(np.maximum(0.0, 1.0 - np.where(inside, r2, f * f)))
+            np.sqrt(np.maximum(0.0, 1.0 - np.where(inside, r2, f * f)), out=pz)
         else:
-            k = np.where(inside, 1.0, 1.0 / d)
-            z = np.where(inside, np.sqrt(np.maximum(0.0, 1.0 - r2)), 0.0)
-        out[:, 0] = px * k
-        out[:, 1] = py * k
-        out[:, 2] = z
+            k = 1.0 / np.sqrt(np.maximum(r2, 1.0))
+            np.sqrt(np.maximum(1.0 - r2, 0.0), out=pz)
+        px *= k
+        py *= k
     far = r2 == np.inf
-    if far.any():
-        for i in np.flatnonzero(far):
-            out[i] = _far_silhouette(float(xy[i, 0]), float(xy[i, 1]), cx, cy)
+    for i in np.flatnonzero(far):
+        px[i], py[i], pz[i] = _far_silhouette(float(xy[i, 0]), float(xy[i, 1]), cx, cy)
     bad = np.isnan(r2)
     if bad.any():
         if good is None:
-            raise ArcballError(f"cursor positions must not be NaN (row {int(np.flatnonzero(bad)[0])})")
-        out[bad] = (0.0, 0.0, 1.0)  # placeholder; the caller masks these rows
-    return out
+            raise ArcballError(f"cursor positions must not be NaN (row {first_row + int(np.flatnonzero(bad)[0])})")
+        px[bad], py[bad], pz[bad] = 0.0, 0.0, 1.0  # placeholder; the caller masks these rows
 
 
 def map_to_sphere_batch(xy: np.ndarray, center: Sequence[float], radius: float) -> np.ndarray:
@@ -826,12 +856,12 @@ def wrap_point_batch(xy: np.ndarray, center: Sequence[float], radius: float) -> 
     if np.isnan(r2).any():
         raise ArcballError(f"cursor positions must not be NaN (row {int(np.flatnonzero(np.isnan(r2))[0])})")
     keep = (r2 <= 1.0) | (r2 == np.inf)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         d = np.sqrt(r2)
         k = np.where(keep, 1.0, (np.fmod(d + 1.0, 2.0) - 1.0) / d)
-    out = np.empty_like(xy)
-    out[:, 0] = np.where(keep, xy[:, 0], cx + px * k * radius)
-    out[:, 1] = np.where(keep, xy[:, 1], cy + py * k * radius)
+        out = np.empty_like(xy)
+        out[:, 0] = np.where(keep, xy[:, 0], cx + px * k * radius)
+        out[:, 1] = np.where(keep, xy[:, 1], cy + py * k * radius)
     return out
 
 
@@ -874,17 +904,28 @@ def constrain_to_axis_batch(points: np.ndarray, axis: Sequence[float] | np.ndarr
     return out
 
 
+def _rows_of(a: np.ndarray, i: int, j: int) -> np.ndarray:
+    return a[i:j] if a.ndim == 2 else a
+
+
 def quat_from_ball_points_batch(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
     """``quat_from_ball_points`` row by row; either argument may be one point (3,) or (N, 3)."""
     a = np.asarray(p0, dtype=np.float64)
     b = np.asarray(p1, dtype=np.float64)
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape[:-1], b.shape[:-1]) + (4,))
-    out[..., 0] = ax * bx + ay * by + az * bz
-    out[..., 1] = ay * bz - az * by
-    out[..., 2] = az * bx - ax * bz
-    out[..., 3] = ax * by - ay * bx
+    if a.ndim > 2 or b.ndim > 2:
+        raise ArcballError("points must have shape (3,) or (N, 3)")
+    n = max(a.shape[0] if a.ndim == 2 else 1, b.shape[0] if b.ndim == 2 else 1)
+    out = np.empty((n, 4) if a.ndim == 2 or b.ndim == 2 else (4,))
+    o = out.reshape(-1, 4)
+    for i, j in _chunks(n):
+        ac, bc = _rows_of(a, i, j), _rows_of(b, i, j)
+        ax, ay, az = ac[..., 0], ac[..., 1], ac[..., 2]
+        bx, by, bz = bc[..., 0], bc[..., 1], bc[..., 2]
+        oc = o[i:j]
+        oc[:, 0] = ax * bx + ay * by + az * bz
+        oc[:, 1] = ay * bz - az * by
+        oc[:, 2] = az * bx - ax * bz
+        oc[:, 3] = ax * by - ay * bx
     return out
 
 
@@ -892,13 +933,31 @@ def quat_mul_batch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``quat_mul`` row by row; either argument may be one quaternion (4,) or (N, 4)."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    out = np.empty(np.broadcast_shapes(a.shape[:-1], b.shape[:-1]) + (4,))
-    out[..., 0] = aw * bw - ax * bx - ay * by - az * bz
-    out[..., 1] = aw * bx + ax * bw + ay * bz - az * by
-    out[..., 2] = aw * by - ax * bz + ay * bw + az * bx
-    out[..., 3] = aw * bz + ax * by - ay * bx + az * bw
+    if a.ndim > 2 or b.ndim > 2:
+        raise ArcballError("quaternions must have shape (4,) or (N, 4)")
+    if a.ndim == 1:
+        a = a.tolist()  # plain floats multiply a numpy column fastest
+    if b.ndim == 1:
+        b = b.tolist()
+    n = max(len(a) if isinstance(a, np.ndarray) else 1, len(b) if isinstance(b, np.ndarray) else 1)
+    out = np.empty((n, 4) if isinstance(a, np.ndarray) or isinstance(b, np.ndarray) else (4,))
+    o = out.reshape(-1, 4)
+    for i, j in _chunks(n):
+        if isinstance(a, np.ndarray):
+            ac = a[i:j]
+            aw, ax, ay, az = ac[:, 0], ac[:, 1], ac[:, 2], ac[:, 3]
+        else:
+            aw, ax, ay, az = a
+        if isinstance(b, np.ndarray):
+            bc = b[i:j]
+            bw, bx, by, bz = bc[:, 0], bc[:, 1], bc[:, 2], bc[:, 3]
+        else:
+            bw, bx, by, bz = b
+        oc = o[i:j]
+        oc[:, 0] = aw * bw - ax * bx - ay * by - az * bz
+        oc[:, 1] = aw * bx + ax * bw + ay * bz - az * by
+        oc[:, 2] = aw * by - ax * bz + ay * bw + az * bx
+        oc[:, 3] = aw * bz + ax * by - ay * bx + az * bw
     return out
 
 
