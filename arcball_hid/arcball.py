@@ -380,11 +380,15 @@ def quat_to_ball_points(q: Sequence[float], shorter_arc: bool = False) -> tuple[
     the same rotation.  ``q`` is normalized first (``ArcballError`` if zero).
     """
     w, x, y, z = quat_normalize(q)
-    s = math.hypot(x, y)  # not sqrt(x*x + y*y): that loses p0's unit length for tiny x, y
-    if s == 0.0:
+    m = max(abs(x), abs(y))
+    if m == 0.0:
         p0x, p0y = 0.0, 1.0
     else:
-        p0x, p0y = -y / s, x / s
+        # The paper's [-y/s, x/s], scaled by m first: for subnormal x, y
+        # even hypot rounds, and p0 would lose its unit length.
+        ux, uy = x / m, y / m
+        s = math.hypot(ux, uy)
+        p0x, p0y = -uy / s, ux / s
     p1 = (w * p0x - z * p0y, w * p0y + z * p0x, x * p0y - y * p0x)
     if shorter_arc and w < 0.0:
         p0x, p0y = -p0x, -p0y

@@ -54,7 +54,7 @@ def quats(rng, n):
 def test_map_to_sphere_batch_equals_scalar(seed):
     rng = np.random.default_rng(seed)
     n = 2 * ab._CHUNK + 77
-    center = tuple(rng.uniform(-500, 500, 2))
+    center = tuple(rng.uniform(-500, 500, 2).tolist())
     radius = float(rng.uniform(1, 400))
     xy = np.asarray(center) + rng.uniform(-3 * radius, 3 * radius, (n, 2))
     xy[5] = (1e300, -1e300)  # squaring overflows: the far silhouette
