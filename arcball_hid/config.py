@@ -146,8 +146,9 @@ class ConstraintSettings:
 class EncoderSettings:
     """One ``[[device.encoder]]``: an encoder of an encoder box (dial0, dial1, ... in order)."""
 
-    axis: tuple[float, float, float] = _setting((0.0, 0.0, 1.0), "axis this encoder turns about", length=3,
-                                                unit=True)
+    axis: tuple[float, float, float] = _setting((0.0, 0.0, 1.0), "axis this encoder turns about (right-handed: "
+                                                "positive counts turn counter-clockwise seen from its tip)",
+                                                length=3, unit=True)
     frame: str = _setting("view", "view = the axis is fixed to the screen; body = it turns with the object",
                           choices=ENCODER_FRAMES)
     counts_per_turn: int = _setting(96, "encoder counts per knob revolution", min=1)
@@ -176,8 +177,10 @@ class PointerSettings:
     drag: DragSettings = _nested(DragSettings, "drag sessions")
     constraint: ConstraintSettings = _nested(ConstraintSettings, "constraints and detents")
     encoder: tuple[EncoderSettings, ...] = _setting(
-        (EncoderSettings(axis=(1.0, 0.0, 0.0)), EncoderSettings(axis=(0.0, 1.0, 0.0)),
-         EncoderSettings(axis=(0.0, 0.0, 1.0))),
+        # Positive counts (a knob turned clockwise) tilt the front up, pan it right,
+        # roll the top to the right: right-handed turns about -x, +y and -z.
+        (EncoderSettings(axis=(-1.0, 0.0, 0.0)), EncoderSettings(axis=(0.0, 1.0, 0.0)),
+         EncoderSettings(axis=(0.0, 0.0, -1.0))),
         "encoder boxes: one table per encoder, in dial order")
 
     def radius_counts(self) -> float:
