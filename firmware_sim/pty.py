@@ -51,6 +51,8 @@ class PtyRunner:
         self.speed = speed
         self.slave_path = ""
         self.done = threading.Event()  # every action carried out and drained
+        self.stalling = threading.Event()  # set while a Stall is being carried out
+        self.vanished = 0  # vanishes carried out
         self.error: BaseException | None = None
         self._master = self._slave = -1
         self._stop = threading.Event()
@@ -107,12 +109,15 @@ class PtyRunner:
                     self._sleep_until(due)
                 self._write(action.data)
             elif isinstance(action, Stall):
+                self.stalling.set()
                 self._sleep_until(time.monotonic() + action.ms / 1000)
+                self.stalling.clear()
             elif isinstance(action, Vanish):
                 self._drain()
-                self._close()
                 if self.link and os.path.islink(self.link):
-                    os.unlink(self.link)
+                    os.unlink(self.link)  # first, so a quick reopen cannot find the dying pty
+                self._close()
+                self.vanished += 1
                 self._sleep_until(time.monotonic() + action.ms / 1000)
                 self._open()
                 if self.wait_for_host and not self._wait_for_request():

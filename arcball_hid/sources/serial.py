@@ -1,0 +1,198 @@
+"""``serial:PATH[?baud=N&hello_timeout=S&max_frame=N]``: a microcontroller speaking docs/serial-protocol.md.
+
+    serial:/dev/ttyACM0
+    serial:/dev/ttyUSB0?baud=115200
+    serial:/tmp/ttyACM0?hello_timeout=5
+
+The adapter is thin (as pyserial's ``threaded.Protocol`` over a Packetizer):
+pyserial opens and configures the port, the asyncio loop watches its file
+descriptor (``loop.add_reader``; pyserial is used with ``timeout=0`` so no
+call ever blocks the loop), and ``arcball_hid.framing.Decoder`` does all the
+protocol work.  Call order, driven by ``Source.events()``:
+
+1. ``_connect``: open the port, send GET_DESCRIPTOR, wait for HELLO (resending
+   every 0.25 s, giving up after ``hello_timeout`` with SourceError, after
+   which the base class retries).  Returns DeviceInfo with the HELLO's
+   descriptor, name, VID and PID (bus ``BUS_VIRTUAL``).
+2. ``_read``: the RawReports decoded since the last call (``t_us`` is device
+   time, unwrapped), waiting until there is at least one.  Raises SourceGone
+   when the port vanished (read error, hang-up) or the device sent a HELLO
+   with a different descriptor (it was replaced or reflashed).
+3. ``_disconnect``: stop watching, close.  Never raises.
+
+Counters (cumulative over reconnects): the framing counters (frames_ok,
+corrupt, lost, duplicated, reordered, bytes_skipped, resyncs, unsupported,
+oversize, hellos, bytes) plus the base ones.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections import deque
+
+import serial
+
+from arcball_hid.errors import SourceError
+from arcball_hid.framing import COUNTER_NAMES, DEFAULT_MAX_FRAME, Decoder, Encoder, Hello, InputReport
+from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.sources.base import Source, SourceGone
+
+BUS_VIRTUAL = 0x06  # linux/input.h: what the kernel uses for devices without a real bus
+HELLO_RESEND_S = 0.25
+MAX_QUEUE = 65536  # reports held for a consumer that stopped reading; older ones are dropped
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise ValueError("must be > 0")
+    return value
+
+
+def _baud(text: str) -> int:
+    value = int(text)
+    if value not in serial.Serial.BAUDRATES and not 50 <= value <= 12_000_000:
+        raise ValueError("not a baud rate")
+    return value
+
+
+class SerialSource(Source):
+    SCHEME = "serial"
+    GRAMMAR = "serial:PATH[?baud=N&hello_timeout=S&max_frame=N]"
+    OPTIONS = {"baud": _baud, "hello_timeout": _positive_float, "max_frame": int}
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        if not self.path:
+            raise SourceError(f"{url!r}: no port path (expected {self.GRAMMAR})")
+        self.baud: int = self.options.get("baud", 115200)
+        self.hello_timeout: float = self.options.get("hello_timeout", 3.0)
+        self.max_frame: int = self.options.get("max_frame", DEFAULT_MAX_FRAME)
+        self.counters.update(dict.fromkeys(COUNTER_NAMES, 0))
+        self.counters["dropped_queue"] = 0
+        self._totals = dict.fromkeys(COUNTER_NAMES, 0)  # counters of finished connections
+        self._port: serial.Serial | None = None
+        self._decoder: Decoder | None = None
+        self._encoder = Encoder()
+        self._queue: deque[RawReport] = deque()
+        self._wakeup: asyncio.Event | None = None
+        self._gone: str | None = None
+        self._hello: Hello | None = None
+
+    # -- Source hooks ------------------------------------------------------------
+    async def _connect(self) -> DeviceInfo:
+        loop = asyncio.get_running_loop()
+        try:
+            port = serial.Serial(self.path, baudrate=self.baud, timeout=0, write_timeout=0)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise SourceError(f"{self.path}: {exc}") from None
+        self._port = port
+        self._decoder = Decoder(max_frame=self.max_frame)
+        self._queue.clear()
+        self._wakeup = asyncio.Event()
+        self._gone, self._hello = None, None
+        loop.add_reader(port.fileno(), self._on_readable)
+        deadline = time.monotonic() + self.hello_timeout
+        try:
+            while self._hello is None:
+                if self._gone is not None:
+                    raise SourceGone(self._gone)
+                self._send_request()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise SourceError(f"{self.path}: no HELLO within {self.hello_timeout:g} s "
+                                      "(is it an arcball-hid serial device? see docs/serial-protocol.md)")
+                self._wakeup.clear()
+                try:
+                    await asyncio.wait_for(self._wakeup.wait(), min(HELLO_RESEND_S, left))
+                except TimeoutError:
+                    pass
+        except BaseException:
+            await self._disconnect()
+            raise
+        hello = self._hello
+        return DeviceInfo(name=hello.name, report_descriptor=hello.descriptor, bus=BUS_VIRTUAL,
+                          vendor_id=hello.vendor_id, product_id=hello.product_id, phys=self.path)
+
+    async def _read(self) -> list[RawReport]:
+        assert self._wakeup is not None, "_read before _connect"
+        while not self._queue:
+            if self._gone is not None:
+                raise SourceGone(self._gone)
+            self._wakeup.clear()
+            await self._wakeup.wait()
+        reports = list(self._queue)
+        self._queue.clear()
+        return reports
+
+    async def _disconnect(self) -> None:
+        port, self._port = self._port, None
+        if port is None:
+            return
+        try:
+            asyncio.get_running_loop().remove_reader(port.fileno())
+        except (OSError, ValueError, RuntimeError):
+            pass  # the fd may already be invalid after a hang-up
+        try:
+            port.close()
+        except (serial.SerialException, OSError):
+            pass
+        if self._decoder is not None:
+            for name in COUNTER_NAMES:
+                self._totals[name] += self._decoder.counters[name]
+            self._decoder = None
+
+    # -- I/O edge ---------------------------------------------------------------
+    def _send_request(self) -> None:
+        if self._port is None:
+            return
+        try:
+            self._port.write(self._encoder.descriptor_request(time.monotonic_ns() // 1000))
+        except (serial.SerialException, OSError) as exc:
+            # A full output buffer only delays the request; a dead port shows up on read.
+            if "timeout" not in str(exc).lower():
+                self._mark_gone(f"write failed: {exc}")
+
+    def _on_readable(self) -> None:
+        """add_reader callback: read what is there (never blocks), decode, queue, wake _read."""
+        port, decoder = self._port, self._decoder
+        if port is None or decoder is None:
+            return
+        try:
+            data = port.read(65536)
+        except (serial.SerialException, OSError) as exc:
+            self._mark_gone(f"{self.path}: {exc}")
+            return
+        decoder.receive_data(data)
+        for event in decoder.events_received():
+            if isinstance(event, InputReport):
+                # Reports before the HELLO are kept: they are delivered right after Connected.
+                if len(self._queue) >= MAX_QUEUE:
+                    self._queue.popleft()
+                    self.counters["dropped_queue"] += 1
+                self._queue.append(RawReport(t_us=event.t_us, data=event.data))
+            elif isinstance(event, Hello):
+                if self._hello is None:
+                    self._hello = event
+                elif event.descriptor != self._hello.descriptor:
+                    # Reports after it belong to the new descriptor: reconnect, do not mix them in.
+                    self._mark_gone(f"{self.path}: the device sent a new descriptor")
+                    break
+        for name in COUNTER_NAMES:
+            self.counters[name] = self._totals[name] + decoder.counters[name]
+        if self._wakeup is not None:
+            self._wakeup.set()
+
+    def _mark_gone(self, reason: str) -> None:
+        self._gone = reason
+        if self._port is not None:
+            try:
+                asyncio.get_running_loop().remove_reader(self._port.fileno())
+            except (OSError, ValueError, RuntimeError):
+                pass
+        if self._wakeup is not None:
+            self._wakeup.set()
+
+
+SOURCE = SerialSource
