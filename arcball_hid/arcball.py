@@ -78,6 +78,7 @@ VIEW_AXES: tuple[Point, Point, Point] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0,
 # is as good and cannot overflow 1/norm.
 _ON_AXIS = 1e-12
 _INF = math.inf
+_sqrt = math.sqrt  # one global lookup instead of two on the drag path
 _TWO_PI = 2.0 * math.pi
 
 
@@ -182,12 +183,13 @@ def _constrain(px: float, py: float, pz: float, ax: float, ay: float, az: float)
     qz = pz - az * dot
     norm = math.sqrt(qx * qx + qy * qy + qz * qz)
     if norm > _ON_AXIS:
-        s = 1.0 / norm
         if qz < 0.0:
             # Flip to the front hemisphere: the arc we draw is the front half,
             # and the flip is the wrap effect (opposite points, same rotation).
-            s = -s
-        return (qx * s, qy * s, qz * s)
+            norm = -norm
+        # Divide (not multiply by 1/norm): Arcball.drag inlines this and
+        # must get the very same bits for the same point.
+        return (qx / norm, qy / norm, qz / norm)
     # The point lies on the axis: any point of the perpendicular great circle
     # will do.  The paper tests axis.z = 1; an axis pointing away from the
     # viewer (z = -1) has the same circle, the silhouette, so test |z| = 1.
@@ -499,7 +501,7 @@ class Arcball:
 
     __slots__ = (
         "_cx", "_cy", "_r", "_axes", "_axes_spec", "constrain", "_detent", "wrap",
-        "_qstart", "_qnow", "_p0", "_p1", "_axis", "_dragging",
+        "_qstart", "_qnow", "_p0", "_p1", "_axis", "_dragging", "_b",
     )
 
     def __init__(
@@ -522,6 +524,7 @@ class Arcball:
         self._p1: Point = (0.0, 0.0, 1.0)
         self._axis: Point | None = None
         self._dragging = False
+        self._fold_start()
 
     # -- set-up ---------------------------------------------------------
 
@@ -588,6 +591,7 @@ class Arcball:
         q = quat_normalize(q)
         self._qstart = self._qnow = q
         self._p0 = self._p1
+        self._fold_start()
         return q
 
     # -- state ------------------------------------------------------------
@@ -665,11 +669,12 @@ class Arcball:
         else:
             self._axis = None
         self._p0 = self._p1 = p
+        self._fold_start()
         self._dragging = True
         return self._qnow
 
     def drag(self, x: float, y: float) -> Quat:
-        """Cursor at (x, y) during a drag: returns the orientation now.
+        """Cursor at (x, y) during a drag: returns the orientation now (unit to rounding).
 
         The result depends only on the drag's start and this position (no
         hysteresis): coming back to the start point restores the start
@@ -677,13 +682,13 @@ class Arcball:
         """
         if not self._dragging:
             return self.begin(x, y)
-        # Inlined map_to_sphere (no wrap, free): this path is the hot one.
+        # map_to_sphere, inlined for the common inside-the-circle case.
         r = self._r
         px = (x - self._cx) / r
         py = (y - self._cy) / r
         r2 = px * px + py * py
         if r2 <= 1.0:
-            pz = math.sqrt(1.0 - r2)
+            pz = _sqrt(1.0 - r2)
         else:
             p = self._point(x, y)
             if p is None:
@@ -691,32 +696,54 @@ class Arcball:
             px, py, pz = p
         axis = self._axis
         if axis is not None:
-            px, py, pz = _constrain(px, py, pz, axis[0], axis[1], axis[2])
-        self._p1 = (px, py, pz)
-        ax, ay, az = self._p0
-        # q = [dot(p0, p), cross(p0, p)], normalized by dividing: a return
-        # to p0 gives w = d/d = 1 and a zero vector exactly, so the product
-        # below gives back qstart exactly (no hysteresis, to the last bit).
-        w = ax * px + ay * py + az * pz
-        x = ay * pz - az * py
-        y = az * px - ax * pz
-        z = ax * py - ay * px
-        n = math.sqrt(w * w + x * x + y * y + z * z)
-        w /= n
-        x /= n
-        y /= n
-        z /= n
-        if self._detent is not None:
-            w, x, y, z = snap_to_detent((w, x, y, z), self._detent)
-        bw, bx, by, bz = self._qstart
-        q = (
-            w * bw - x * bx - y * by - z * bz,
-            w * bx + x * bw + y * bz - z * by,
-            w * by - x * bz + y * bw + z * bx,
-            w * bz + x * by - y * bx + z * bw,
-        )
+            # constrain_to_axis, inlined; the rare point-on-axis case goes to _constrain.
+            ax, ay, az = axis
+            d = px * ax + py * ay + pz * az
+            qx = px - ax * d
+            qy = py - ay * d
+            qz = pz - az * d
+            n = _sqrt(qx * qx + qy * qy + qz * qz)
+            if n > _ON_AXIS:
+                if qz < 0.0:
+                    n = -n
+                px, py, pz = qx / n, qy / n, qz / n
+            else:
+                px, py, pz = _constrain(px, py, pz, ax, ay, az)
+        p = (px, py, pz)
+        self._p1 = p
+        if p == self._p0:
+            q = self._qstart  # back at the start point: exactly the start orientation
+        elif self._detent is None:
+            # qnow = quat_mul(quat_from_ball_points(p0, p), qstart) is linear
+            # in p, so begin() folds p0 and qstart into one 4x3 matrix B:
+            # 12 multiplies here instead of the 31 of dot, cross and product.
+            # Unit to rounding (|B p| = |qstart| |p0| |p|, all unit), so no
+            # renormalization here; end() renormalizes what the next drag uses.
+            b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = self._b
+            q = (
+                b0 * px + b1 * py + b2 * pz,
+                b3 * px + b4 * py + b5 * pz,
+                b6 * px + b7 * py + b8 * pz,
+                b9 * px + b10 * py + b11 * pz,
+            )
+        else:
+            q = quat_normalize(quat_from_ball_points(self._p0, p))
+            q = quat_mul(snap_to_detent(q, self._detent), self._qstart)
         self._qnow = q
         return q
+
+    def _fold_start(self) -> None:
+        """B = M(qstart) A(p0): the drag's rotation as one linear map of the current point.
+
+        A maps p to [dot(p0, p), cross(p0, p)]; M(s) maps q to quat_mul(q, s).
+        """
+        ax, ay, az = self._p0
+        sw, sx, sy, sz = self._qstart
+        # Rows of A (coefficients of px, py, pz in w, x, y, z).
+        a = ((ax, ay, az), (0.0, -az, ay), (az, 0.0, -ax), (-ay, ax, 0.0))
+        # Rows of M (coefficients of w, x, y, z of q in quat_mul(q, s)).
+        m = ((sw, -sx, -sy, -sz), (sx, sw, sz, -sy), (sy, -sz, sw, sx), (sz, sy, -sx, sw))
+        self._b = tuple(sum(m[i][k] * a[k][j] for k in range(4)) for i in range(4) for j in range(3))
 
     def end(self) -> Quat:
         """Button up: the drag's orientation, renormalized, becomes the new start."""
@@ -888,14 +915,13 @@ def constrain_to_axis_batch(points: np.ndarray, axis: Sequence[float] | np.ndarr
     qz = pz - az * dot
     norm = np.sqrt(qx * qx + qy * qy + qz * qz)
     ok = norm > _ON_AXIS
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(ok, 1.0 / norm, 0.0)
-    s = np.where(qz < 0.0, -s, s)
+    norm = np.where(qz < 0.0, -norm, norm)
     shape = np.broadcast_shapes(p.shape, a.shape)
     out = np.empty(shape)
-    out[..., 0] = qx * s
-    out[..., 1] = qy * s
-    out[..., 2] = qz * s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out[..., 0] = qx / norm
+        out[..., 1] = qy / norm
+        out[..., 2] = qz / norm
     if not ok.all():
         h = np.sqrt(ax * ax + ay * ay)
         pole = h < _ON_AXIS
