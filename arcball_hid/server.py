@@ -417,6 +417,14 @@ class Server:
         for session in dirty:
             session.flush()
 
+    def max_backlog(self) -> int:
+        """The largest number of bytes any client has waiting (transport buffer + conflated lines)."""
+        worst = 0
+        for s in self.sessions:
+            size = s.transport.get_write_buffer_size() if s.transport is not None else 0
+            worst = max(worst, size + sum(len(line) for line in s.pending.values()))
+        return worst
+
     def status(self) -> dict[str, Any]:
         body: dict[str, Any] = {
             "protocol": wire.PROTOCOL_VERSION,
@@ -424,7 +432,7 @@ class Server:
             "uptime": round((self._clock_ns() - self.started_ns) / 1e9, 3),
             "clients": len(self.sessions),
             "subscribers": sum(1 for s in self.sessions if s.subscribed is not None),
-            "server": dict(self.counters),
+            "server": {**self.counters, "max_client_backlog": self.max_backlog()},
             "listening": list(self.addresses),
         }
         body.update(self.controller.status())
