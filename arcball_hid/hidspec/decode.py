@@ -399,12 +399,20 @@ class PointerDecoder:
         exactly as if each row had gone through ``decode``.
         """
         n = len(data)
-        self.counters["reports"] += n
         lengths = np.fromiter(map(len, data), dtype=np.int64, count=n)
         flat = np.frombuffer(b"".join(data), dtype=np.uint8)
         starts = np.zeros(n, dtype=np.int64)
         if n > 1:
             np.cumsum(lengths[:-1], out=starts[1:])
+        return self.decode_packed(flat, starts, lengths)
+
+    def decode_packed(self, flat: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> dict[str, np.ndarray]:
+        """``decode_batch`` on packed reports: report i is ``flat[starts[i]:starts[i] + lengths[i]]``
+        (what ``recording.PackedReports`` holds), so a recording is decoded without making bytes objects."""
+        n = len(starts)
+        self.counters["reports"] += n
+        if n and len(flat) == 0:
+            flat = np.zeros(1, dtype=np.uint8)
         if self._numbered:
             nonempty = lengths > 0
             rids = np.full(n, -1, dtype=np.int64)
