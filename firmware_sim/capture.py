@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from firmware_sim.firmware import Firmware
+from arcball_hid.framing import Decoder, DescriptorRequest
+from firmware_sim.firmware import Firmware, Write
 
 
 def write_capture(path: str | Path, firmware: Firmware) -> int:
@@ -21,3 +22,28 @@ def write_capture(path: str | Path, firmware: Firmware) -> int:
 
 def read_capture(path: str | Path) -> bytes:
     return Path(path).read_bytes()
+
+
+class CaptureReplay:
+    """Plays a capture's bytes to a host, with the Firmware interface PtyRunner drives (gpsfake-style).
+
+    Like the firmware it stands in for, it counts the host's GET_DESCRIPTOR
+    requests (``injected["hello_requests"]``) but does not answer them: the
+    capture already holds the HELLOs the device sent.  ``chunk`` bytes per write.
+    """
+
+    def __init__(self, data: bytes, chunk: int = 512) -> None:
+        self.data = data
+        self.chunk = chunk
+        self.injected = {"hello_requests": 0}
+        self.loop = False
+        self._host = Decoder(track_sequence=False)
+
+    def receive_data(self, data: bytes) -> None:
+        self._host.receive_data(data)
+        self.injected["hello_requests"] += sum(
+            isinstance(e, DescriptorRequest) for e in self._host.events_received())
+
+    def actions(self):
+        for start in range(0, len(self.data), self.chunk):
+            yield Write(self.data[start:start + self.chunk], 0)

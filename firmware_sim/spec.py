@@ -15,6 +15,7 @@ Options (all optional):
     encoders   number of encoders, 1..3                (default 2)
     cpr        encoder counts per revolution           (default 96)
     report_id  add a Report ID (1..255)
+    first_seq, start_t_us   initial sequence number / device clock (to exercise wrapping)
     any field of firmware_sim.faults.Faults: drop=0.1, fault_seed=N (the Faults seed), ...
     gesture parameters prefixed "g_": g_radius=300, g_hz=2 (numbers)
 """
@@ -30,7 +31,7 @@ from firmware_sim.models import Encoders, Tablet, Trackball
 
 _FAULT_FIELDS = {f.name for f in fields(Faults)} - {"seed"}
 BASE_OPTIONS = ("device", "gesture", "rate", "seed", "loop", "absolute", "cpi", "wheel",
-                "encoders", "cpr", "report_id", "fault_seed")
+                "encoders", "cpr", "report_id", "fault_seed", "first_seq", "start_t_us")
 OPTION_NAMES = (*BASE_OPTIONS, *sorted(_FAULT_FIELDS))
 
 
@@ -75,4 +76,5 @@ def make_firmware(options: dict[str, str], *, record: bool = True, loop_default:
         fault_values["seed"] = opts["fault_seed"]
     faults = Faults.from_options(fault_values)
     loop = parse_bool(opts.get("loop", "1" if loop_default else "0"))
-    return Firmware(model, gesture, faults, loop=loop, record=record and not loop)
+    return Firmware(model, gesture, faults, loop=loop, record=record and not loop,
+                    first_seq=int(opts.get("first_seq", 0)), start_t_us=int(opts.get("start_t_us", 0)))
