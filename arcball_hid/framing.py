@@ -60,6 +60,13 @@ DEFAULT_REORDER_WINDOW = 64
 SEQ_MOD = 1 << 32
 
 
+class UnsupportedFrame(FrameError):
+    """A CRC-valid frame this implementation does not understand (version, type, HELLO layout).
+
+    Not line damage, so the Decoder counts it as ``unsupported``, not ``corrupt``.
+    """
+
+
 class FrameType(enum.IntEnum):
     """The ``type`` byte.  Device-to-host types are < 0x80, host-to-device >= 0x80."""
 
@@ -122,17 +129,17 @@ FrameEvent = Hello | InputReport | DescriptorRequest | BadFrame
 def cobs_encode(data: bytes) -> bytes:
     """COBS-encode ``data`` (result contains no 0x00; the delimiter is not appended)."""
     out = bytearray()
-    for part in bytes(data).split(b"\x00"):
+    parts = bytes(data).split(b"\x00")
+    for index, part in enumerate(parts):
         # Each zero-free run becomes blocks of at most 254 bytes behind a code byte.
         while len(part) >= 254:
             out.append(0xFF)
             out += part[:254]
             part = part[254:]
+            if not part and index == len(parts) - 1:
+                return bytes(out)  # the data ends on a full block: no final code byte (minimal COBS)
         out.append(len(part) + 1)
         out += part
-    # A trailing 0xFF block followed by an empty final block is the one case
-    # where the final code byte is redundant; keep it: decoders accept both and
-    # the output stays a simple function of the input.
     return bytes(out)
 
 
@@ -187,8 +194,8 @@ def hello_body(descriptor: bytes, name: str = "", vendor_id: int = 0, product_id
 def parse_frame(payload: bytes) -> Hello | InputReport | DescriptorRequest:
     """Parse one un-stuffed frame (raw 32-bit seq and t_us).  Raises FrameError naming the fault.
 
-    The CRC is checked first, so a FrameError other than "CRC mismatch" /
-    "too short" means a CRC-valid frame this implementation does not support.
+    The CRC is checked first: damage raises FrameError, a CRC-valid frame this
+    implementation does not support raises its subclass UnsupportedFrame.
     """
     if len(payload) < MIN_FRAME:
         raise FrameError(f"too short: {len(payload)} bytes, at least {MIN_FRAME}")
@@ -199,24 +206,24 @@ def parse_frame(payload: bytes) -> Hello | InputReport | DescriptorRequest:
     version, frame_type, seq, t_us = HEADER.unpack_from(head)
     body = head[HEADER_SIZE:]
     if version != PROTOCOL_VERSION:
-        raise FrameError(f"unsupported protocol version {version}")
+        raise UnsupportedFrame(f"unsupported protocol version {version}")
     if frame_type == FrameType.INPUT_REPORT:
         return InputReport(seq, t_us, bytes(body))
     if frame_type == FrameType.HELLO:
         if len(body) < 5:
-            raise FrameError("HELLO: body too short")
+            raise UnsupportedFrame("HELLO: body too short")
         vendor_id, product_id, name_len = struct.unpack_from("<HHB", body)
         if name_len > MAX_NAME or len(body) < 5 + name_len + 2:
-            raise FrameError("HELLO: bad name length")
+            raise UnsupportedFrame("HELLO: bad name length")
         name = body[5:5 + name_len].decode("utf-8", errors="replace")
         (desc_len,) = struct.unpack_from("<H", body, 5 + name_len)
         descriptor = body[7 + name_len:]
         if len(descriptor) != desc_len:
-            raise FrameError(f"HELLO: descriptor length {desc_len} but {len(descriptor)} bytes follow")
+            raise UnsupportedFrame(f"HELLO: descriptor length {desc_len} but {len(descriptor)} bytes follow")
         return Hello(seq, t_us, bytes(descriptor), name, vendor_id, product_id, version)
     if frame_type == FrameType.GET_DESCRIPTOR:
         return DescriptorRequest(seq, t_us)
-    raise FrameError(f"unknown frame type 0x{frame_type:02x}")
+    raise UnsupportedFrame(f"unknown frame type 0x{frame_type:02x}")
 
 
 class Encoder:
@@ -408,15 +415,13 @@ class Decoder:
         c = self.counters
         try:
             frame = parse_frame(cobs_decode(chunk))
+        except UnsupportedFrame as exc:
+            c["unsupported"] += 1
+            c["bytes_skipped"] += len(chunk) + 1
+            self._events.append(BadFrame(str(exc), len(chunk)))
+            return
         except FrameError as exc:
-            reason = str(exc)
-            if reason.startswith(("unsupported", "unknown", "HELLO")):
-                # CRC-valid but not understood: not line damage, so not "corrupt".
-                c["unsupported"] += 1
-                c["bytes_skipped"] += len(chunk) + 1
-                self._events.append(BadFrame(reason, len(chunk)))
-            else:
-                self._reject(reason, len(chunk))
+            self._reject(str(exc), len(chunk))
             return
         lost_now, late = 0, False
         if self._tracker is not None:

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
+from cobs import cobs as reference_cobs
 from hypothesis import strategies as st
 
 from arcball_hid.errors import FrameError
@@ -118,16 +119,17 @@ def test_wrap_vector_is_followed_by_seq_zero_without_loss():
     (b"\x00\x00", b"\x01\x01\x01"),
     (b"\x11\x22\x00\x33", b"\x03\x11\x22\x02\x33"),
     (b"\x11\x00\x00\x00", b"\x02\x11\x01\x01\x01"),
-    (bytes(range(1, 255)), b"\xff" + bytes(range(1, 255)) + b"\x01"),
+    (bytes(range(1, 255)), b"\xff" + bytes(range(1, 255))),
+    (bytes(range(1, 255)) + b"\x00", b"\xff" + bytes(range(1, 255)) + b"\x01\x01"),
 ])
 def test_cobs_known_encodings(data, encoded):
-    # Wikipedia's COBS examples; the 254-byte case keeps the redundant final 01.
+    # Wikipedia's COBS examples (minimal encoding: no code byte after a final full block).
     assert cobs_encode(data) == encoded
     assert cobs_decode(encoded) == data
 
 
-def test_cobs_decoder_accepts_the_minimal_254_byte_encoding_too():
-    assert cobs_decode(b"\xff" + bytes(range(1, 255))) == bytes(range(1, 255))
+def test_cobs_decoder_accepts_the_redundant_final_code_too():
+    assert cobs_decode(b"\xff" + bytes(range(1, 255)) + b"\x01") == bytes(range(1, 255))
 
 
 @given(st.binary(max_size=1200))
@@ -136,6 +138,15 @@ def test_cobs_round_trip_and_no_zero(data):
     assert 0 not in encoded
     assert len(encoded) <= len(data) + len(data) // 254 + 1
     assert cobs_decode(encoded) == data
+
+
+@given(st.one_of(st.binary(max_size=1200),
+                 st.lists(st.sampled_from([b"\x00", b"\x01" * 253, b"\x02" * 254, b"\x03"]),
+                          max_size=8).map(b"".join)))
+def test_cobs_agrees_with_the_reference_c_implementation(data):
+    """Differential test against the ``cobs`` package (C extension), incl. 254-byte block edges."""
+    assert cobs_encode(data) == reference_cobs.encode(data)
+    assert cobs_decode(reference_cobs.encode(data)) == data
 
 
 @pytest.mark.parametrize("bad", [b"\x00", b"\x05\x11", b"\x03\x11\x00"])
