@@ -290,6 +290,238 @@ class Pipeline:
             **self.counters,
         }
 
+    # ------------------------------------------------------------ batches (replay)
+
+    def feed_batch(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray) -> np.ndarray:
+        """``feed`` on many reports at once: the orientation after each row, shape (N, 4).
+
+        ``columns`` are ``PointerDecoder.decode_batch`` columns: ``valid`` (rows that
+        decode to a report; the others change nothing), ``buttons`` (bit n-1 =
+        button n) and one int column per axis.  The result and the pipeline's
+        state afterwards are exactly (bit for bit) those of feeding the rows one
+        by one (the last Orientation carries the time of the batch's last row).
+
+        The integer sums and the sensor frame are vectorized (numpy cumsums); the
+        dead band, settle rule, 1-euro filter and clutch, each step depending on
+        the last, run as one tight loop with the state in locals; the Arcball
+        step is the scalar ``Arcball.drag`` (about half a microsecond), which
+        keeps the result bit-identical to ``feed``.  Encoder boxes and pending
+        loss estimates go row by row through ``feed``.
+        """
+        t_us = np.asarray(t_us, dtype=np.int64)
+        n = len(t_us)
+        out = np.empty((n, 4))
+        if n == 0:
+            return out
+        valid = np.asarray(columns.get("valid", np.ones(n, dtype=bool)), dtype=bool)
+        masks = columns.get("buttons")
+        masks = [0] * n if masks is None else [int(m) for m in masks]
+        if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost:
+            return self._feed_rows(columns, t_us, valid, masks, out)
+        rows = np.flatnonzero(valid)
+        fx, fy = self.tracker.fields
+        tx = self.tracker.x.add_batch(np.asarray(columns[fx])[rows])
+        ty = self.tracker.y.add_batch(np.asarray(columns[fy])[rows])
+        cxs, cys = self.frame.orient_batch(tx, ty)
+        cxs, cys = cxs.tolist(), cys.tolist()
+        times = t_us[rows].tolist()
+        self.counters["reports"] += len(rows)
+
+        ball, filt, clutch, frame, fs = self.arcball, self.filter, self.clutch, self.frame, self.settings.filter
+        drag = ball.drag
+        toggle = self.settings.constraint.toggle_button
+        toggle_bit = 1 << (toggle - 1) if toggle else 0
+        button_mode = clutch.mode == "button"
+        drag_bits = sum(1 << (b - 1) for b in clutch.buttons if b > 0)
+        rest_us, start_counts = clutch.rest_us, clutch.start_counts
+        band_w, settle, enabled = filt.band.band, filt.settle_us, fs.enabled
+        mincut, beta, dcut = fs.min_cutoff_hz, fs.beta, fs.d_cutoff_hz
+        two_pi = 2.0 * math.pi
+        scale = frame.counts_per_radius
+        rotate = frame.quarter_turns is None
+        if rotate:
+            angle = math.radians(frame.rotation_deg)
+            ca, sa = math.cos(angle), math.sin(angle)
+        euro = filt.euro
+        hypot = math.hypot
+        tuples: dict[int, tuple[int, ...]] = {}
+        place = self._needs_place
+        buttons = self._buttons
+        prev_mask = sum(1 << (b - 1) for b in buttons)
+        q_out: list[tuple[float, float, float, float]] = [None] * len(rows)  # type: ignore[list-item]
+
+        # The filter's and clutch's state, in locals (written back by store()).
+        def load():
+            nonlocal rx, ry, bx, by, hx, hy, ocx, ocy, t_raw, t_held, snapped, et, ex, ey, edx, edy
+            nonlocal dragging, t_motion, rest_x, rest_y, ox, oy
+            rx, ry = filt.raw
+            bx, by = filt.band.x, filt.band.y
+            hx, hy = filt.held
+            ocx, ocy = filt.out
+            t_raw, t_held, snapped = filt._t_raw, filt._t_held, filt._snapped
+            if enabled:
+                et, ex, ey, edx, edy = euro._t, euro._x, euro._y, euro._dx, euro._dy
+            dragging, t_motion = clutch.dragging, clutch._t_motion
+            rest_x, rest_y = self._rest
+            ox, oy = frame.orient(Counts(self.tracker.origin_x, self.tracker.origin_y))
+
+        def store():
+            filt.raw = Counts(rx, ry)
+            filt.band.x, filt.band.y = bx, by
+            filt.held = Counts(hx, hy)
+            filt.out = Cursor(ocx, ocy)
+            filt._t_raw, filt._t_held, filt._snapped = t_raw, t_held, snapped
+            if enabled:
+                euro._t, euro._x, euro._y, euro._dx, euro._dy = et, ex, ey, edx, edy
+            clutch.dragging, clutch._t_motion = dragging, t_motion
+            self._rest = Counts(rest_x, rest_y)
+
+        rx = ry = bx = by = hx = hy = t_raw = t_held = et = 0
+        ex = ey = edx = edy = 0.0
+        rest_x = rest_y = ox = oy = t_motion = 0
+        ocx = ocy = 0.0
+        snapped = dragging = False
+        load()
+        last_x = last_y = math.nan  # the last point dragged to in this batch (NaN: none yet)
+        last_q = ball.orientation
+        masks = [masks[r] for r in rows.tolist()]
+        for k in range(len(rows)):
+            t = times[k]
+            mask = masks[k]
+            if mask != prev_mask:
+                buttons = tuples.get(mask)
+                if buttons is None:
+                    buttons = tuples[mask] = tuple(b + 1 for b in range(mask.bit_length()) if mask >> b & 1)
+                if toggle_bit and mask & toggle_bit and not prev_mask & toggle_bit:
+                    self.persistent = not self.persistent
+                    self.counters["toggles"] += 1
+                prev_mask = mask
+            cx = cxs[k] - ox
+            cy = cys[k] - oy
+            if place and self._needs_place:
+                self._needs_place = False
+                store()
+                filt.reset(Counts(cx, cy), t)
+                self._rest = Counts(cx, cy)
+                load()
+            # ---- PositionFilter.feed, inlined (same operations in the same order)
+            before_x, before_y = rx, ry
+            held_bx, held_by = hx, hy
+            if cx != rx or cy != ry:
+                rx, ry = cx, cy
+                t_raw = t
+            still = t - t_raw >= settle
+            if abs(rx - bx) > band_w or abs(ry - by) > band_w:
+                bx, by = rx, ry
+            if still and (bx != rx or by != ry):
+                bx, by = rx, ry
+            if bx != hx or by != hy:
+                hx, hy = bx, by
+                t_held = t
+            fx_, fy_ = float(hx), float(hy)
+            if rotate:
+                fx_, fy_ = ca * fx_ - sa * fy_, sa * fx_ + ca * fy_
+            gx = fx_ / scale
+            gy = fy_ / scale
+            if not enabled or (still and hx == rx and hy == ry) or t - t_held >= settle:
+                if enabled and (not snapped or ocx != gx or ocy != gy):
+                    et, ex, ey, edx, edy = t, gx, gy, 0.0, 0.0
+                ocx, ocy = gx, gy
+                snapped = hx == rx and hy == ry
+            else:
+                snapped = False
+                dt = (t - et) * 1e-6
+                if dt > 0.0:
+                    et = t
+                    ad = 1.0 / (1.0 + 1.0 / (two_pi * dcut * dt))
+                    edx += ad * ((gx - ex) / dt - edx)
+                    edy += ad * ((gy - ey) / dt - edy)
+                    cutoff = mincut + beta * hypot(edx, edy)
+                    a = 1.0 / (1.0 + 1.0 / (two_pi * cutoff * dt))
+                    ex += a * (gx - ex)
+                    ey += a * (gy - ey)
+                ocx, ocy = ex, ey
+            # ---- Clutch.update, inlined
+            event = None
+            if button_mode:
+                pressed = bool(mask & drag_bits)
+                if pressed and not dragging:
+                    dragging = True
+                    event = BEGIN
+                elif not pressed and dragging:
+                    dragging = False
+                    event = END
+            elif dragging:
+                if hx != held_bx or hy != held_by:
+                    t_motion = t
+                elif t - t_motion >= rest_us:
+                    dragging = False
+                    event = END
+            elif max(abs(hx - rest_x), abs(hy - rest_y)) >= start_counts:
+                dragging = True
+                t_motion = t
+                event = BEGIN
+            # ---- the Arcball
+            if event is None:
+                if dragging:
+                    # The same point gives the same orientation (drag is a pure function of it).
+                    if ocx != last_x or ocy != last_y:
+                        last_x, last_y = ocx, ocy
+                        last_q = drag(ocx, ocy)
+                    q_out[k] = last_q
+                    continue
+            elif event == BEGIN:
+                store()
+                self._begin(t, buttons, Counts(before_x, before_y))
+                if button_mode:
+                    filt.reset(Counts(cx, cy), t)
+                load()
+                last_x, last_y = ocx, ocy
+                q_out[k] = last_q = drag(ocx, ocy)
+                continue
+            else:
+                store()
+                self._end(t, Counts(before_x, before_y))
+                if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
+                    # recenter() took the batch's final totals: the center is this row's.
+                    self.tracker.origin_x, self.tracker.origin_y = int(tx[k]), int(ty[k])
+                load()
+            if button_mode and not dragging:
+                rest_x, rest_y = hx, hy
+            q_out[k] = ball.orientation
+        store()
+        self._buttons = buttons
+        if len(rows):
+            out[rows] = q_out
+        # Rows that decoded to nothing keep the orientation of the row before.
+        if len(rows) < n:
+            idx = np.where(valid, np.arange(n), -1)
+            np.maximum.accumulate(idx, out=idx)
+            carry = ~valid & (idx >= 0)
+            out[carry] = out[idx[carry]]
+            out[idx < 0] = self._last.q
+        if len(rows):
+            self._publish(times[-1])
+        return out
+
+    def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
+                   masks: list[int], out: np.ndarray) -> np.ndarray:
+        """``feed_batch`` by way of ``feed`` (encoders, detents, pending loss estimates)."""
+        names = [name for name in ("dx", "dy", "x", "y") if name in columns and name in self.axes]
+        dials = [f"dial{i}" for i in range(len(self.tracker.dials))]
+        cols = {name: np.asarray(columns[name]).tolist() for name in names + dials}
+        times = t_us.tolist()
+        for i in range(len(times)):
+            if valid[i]:
+                mask = masks[i]
+                buttons = tuple(b + 1 for b in range(mask.bit_length()) if mask >> b & 1)
+                kw = {name: cols[name][i] for name in names}
+                if dials:
+                    kw["dials"] = tuple(cols[name][i] for name in dials)
+                self.feed(PointerReport(t_us=times[i], buttons=buttons, **kw))
+            out[i] = self._last.q
+        return out
+
     # ------------------------------------------------------------ publishing
 
     def _publish(self, t: int, force: bool = False) -> Orientation | None:

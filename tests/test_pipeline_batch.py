@@ -1,0 +1,118 @@
+"""feed_batch is feed, row for row, bit for bit (the replay fast path)."""
+
+from __future__ import annotations
+
+import dataclasses
+import random
+
+import numpy as np
+import pytest
+
+from arcball_hid.config import ConstraintSettings, DragSettings, FilterSettings, load_profile
+from arcball_hid.pipeline import Pipeline
+from arcball_hid.reports import AxisInfo, PointerReport
+
+REL = {"dx": AxisInfo("dx", True, -32767, 32767), "dy": AxisInfo("dy", True, -32767, 32767)}
+CTR = {"x": AxisInfo("x", False, -32768, 32767, wrap=True), "y": AxisInfo("y", False, -32768, 32767, wrap=True)}
+TAB = {"x": AxisInfo("x", False, 0, 4000), "y": AxisInfo("y", False, 0, 4000)}
+ENC = {f"dial{i}": AxisInfo(f"dial{i}", True, -127, 127) for i in range(3)}
+
+
+def script(axes, n, seed):
+    """Random but gesture-like columns: bursts of motion, rests, button presses, bad rows."""
+    rng = random.Random(seed)
+    cols = {name: np.zeros(n, dtype=np.int64) for name in axes}
+    cols["valid"] = np.ones(n, dtype=bool)
+    cols["buttons"] = np.zeros(n, dtype=np.uint64)
+    t = np.zeros(n, dtype=np.int64)
+    now, pos, mask, vx, vy = 0, [0, 0], 0, 0, 0
+    for i in range(n):
+        now += rng.choice((1000, 1000, 1000, 125, 0, 50_000, 400_000)) if rng.random() < 0.05 else 1000
+        t[i] = now
+        if rng.random() < 0.02:
+            mask = rng.choice((0, 0, 1, 1, 3, 2, 4, 5))
+        if rng.random() < 0.03:
+            vx, vy = rng.choice(((0, 0), (rng.randint(-40, 40), rng.randint(-40, 40))))
+        cols["buttons"][i] = mask
+        dx, dy = vx + rng.randint(-1, 1), vy + rng.randint(-1, 1)
+        if "dx" in axes:
+            cols["dx"][i], cols["dy"][i] = dx, dy
+        elif "x" in axes and axes["x"].wrap:
+            pos[0] += dx
+            pos[1] += dy
+            cols["x"][i] = (pos[0] + 32768) % 65536 - 32768
+            cols["y"][i] = (pos[1] + 32768) % 65536 - 32768
+        elif "x" in axes:
+            pos[0] = min(4000, max(0, pos[0] + dx + 20))
+            pos[1] = min(4000, max(0, pos[1] + dy + 20))
+            cols["x"][i], cols["y"][i] = pos
+        else:
+            for j in range(3):
+                cols[f"dial{j}"][i] = rng.choice((0, 0, 0, 1, -1))
+        if rng.random() < 0.01:
+            cols["valid"][i] = False
+    return cols, t
+
+
+def one_by_one(pipe: Pipeline, cols, t) -> np.ndarray:
+    out = np.empty((len(t), 4))
+    names = [k for k in cols if k not in ("valid", "buttons") and not k.startswith("dial")]
+    dials = sorted(k for k in cols if k.startswith("dial"))
+    for i in range(len(t)):
+        if cols["valid"][i]:
+            mask = int(cols["buttons"][i])
+            buttons = tuple(b + 1 for b in range(8) if mask >> b & 1)
+            kw = {k: int(cols[k][i]) for k in names}
+            if dials:
+                kw["dials"] = tuple(int(cols[k][i]) for k in dials)
+            pipe.feed(PointerReport(t_us=int(t[i]), buttons=buttons, **kw))
+        out[i] = pipe.orientation.q
+    return out
+
+
+CASES = {
+    "mouse": (REL, load_profile("mouse")),
+    "mouse-clean-nowrap": (REL, dataclasses.replace(load_profile("mouse"), wrap=False,
+                                                    filter=FilterSettings(enabled=False, dead_band=0))),
+    "mouse-constrained": (REL, dataclasses.replace(load_profile("mouse"), constraint=ConstraintSettings(
+        view_button=2, body_button=3, persistent=True, axes="config", config_axes=((1.0, 1.0, 0.0),)))),
+    "trackball": (REL, load_profile("trackball")),
+    "trackball-rotated": (REL, dataclasses.replace(load_profile("trackball"), rotation_deg=30.0, swap_xy=True)),
+    "trackball-stay": (REL, dataclasses.replace(load_profile("trackball"),
+                                                drag=DragSettings(mode="clutch", rest_ms=20))),
+    "counter": (CTR, load_profile("trackball")),
+    "tablet": (TAB, load_profile("tablet")),
+    "detent": (REL, dataclasses.replace(load_profile("mouse"), constraint=ConstraintSettings(detent_deg=15))),
+    "encoders": (ENC, load_profile("encoders")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("seed", [1, 2])
+def test_feed_batch_equals_feed_bit_for_bit(case, seed):
+    axes, settings = CASES[case]
+    cols, t = script(axes, 6000, seed)
+    scalar = Pipeline("d", axes, settings)
+    batch = Pipeline("d", axes, settings)
+    expected = one_by_one(scalar, cols, t)
+    # In uneven chunks, so that drags and rests straddle the batch boundaries.
+    got = []
+    edges = [0, 1, 7, 1500, 1501, 4000, 6000]
+    for a, b in zip(edges, edges[1:]):
+        got.append(batch.feed_batch({k: v[a:b] for k, v in cols.items()}, t[a:b]))
+    got = np.concatenate(got)
+    assert np.array_equal(got, expected)
+    # ... and the pipeline goes on exactly as if fed one by one.
+    more, t2 = script(axes, 500, seed + 10)
+    t2 = t2 + t[-1]
+    assert np.array_equal(batch.feed_batch(more, t2), one_by_one(scalar, more, t2))
+    assert batch.status()["drags"] == scalar.status()["drags"]
+    assert batch.status()["counts"] == scalar.status()["counts"]
+
+
+def test_feed_batch_empty_and_all_invalid():
+    pipe = Pipeline("d", REL, load_profile("mouse"))
+    assert pipe.feed_batch({"dx": np.zeros(0), "dy": np.zeros(0)}, np.zeros(0)).shape == (0, 4)
+    out = pipe.feed_batch({"valid": np.zeros(3, dtype=bool), "dx": np.ones(3), "dy": np.ones(3)},
+                          np.arange(3))
+    assert (out == (1.0, 0.0, 0.0, 0.0)).all() and pipe.status()["reports"] == 0
