@@ -19,6 +19,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "run",
     "subscribe",
     "ctl",
+    "record",
+    "replay",
 )
 
 
