@@ -265,12 +265,17 @@ class Pipeline:
         return self.set_orientation(IDENTITY, t_us)
 
     def note_losses(self, n: int) -> None:
-        """The transport lost ``n`` reports (sequence gaps); counted in ``status()``.
-        With ``fill_lost`` a relative device estimates their motion from the next report."""
-        if n <= 0:
+        """The transport lost ``n`` more reports (sequence gaps); counted in ``status()``.
+
+        A negative ``n`` gives losses back (a reordered frame arrived late after
+        all), so a caller may pass the change of its transport's ``lost`` counter.
+        With ``fill_lost`` a relative device estimates the motion of newly lost
+        reports from the next report.
+        """
+        if n == 0:
             return
-        self.counters["lost"] += n
-        if self.settings.fill_lost:
+        self.counters["lost"] = max(0, self.counters["lost"] + n)
+        if n > 0 and self.settings.fill_lost:
             self.tracker.expect_lost(n)
 
     def status(self) -> dict[str, Any]:

@@ -275,14 +275,14 @@ def test_persistent_toggle():
     settings = dataclasses.replace(load_profile("trackball"), counts_per_radius=2000.0, filter=CLEAN)
     pipe = Pipeline("ball", REL, settings)
     d = Driver(pipe)
-    d.report(buttons=(1,))   # toggle on (trackball profile: button 1)
+    d.report(buttons=(3,))   # toggle on (trackball profile: button 3)
     d.report(buttons=())
     assert pipe.persistent
     for _ in range(30):
         d.report(dx=7, dy=-3)
     assert pipe.arcball.axis is not None and pipe.status()["constraint"] == "view"
     d.rest(400)
-    d.report(buttons=(1,))   # toggle off
+    d.report(buttons=(3,))   # toggle off
     d.report(buttons=())
     for _ in range(30):
         d.report(dx=7, dy=-3)
@@ -374,6 +374,8 @@ def test_losses_counted_and_filled():
     plain.note_losses(2)
     plain.feed(PointerReport(t_us=1, dx=4, dy=0))
     assert plain.status()["lost"] == 2 and plain.status()["counts"] == [4, 0]
+    plain.note_losses(-1)  # a reordered frame turned up late: its loss is given back
+    assert plain.status()["lost"] == 1
 
 
 def test_set_orientation_reset_and_no_change_is_none():
