@@ -199,12 +199,36 @@ def _constrain(px: float, py: float, pz: float, ax: float, ay: float, az: float)
     return (-ay / h, ax / h, 0.0)
 
 
+def _unit_slow(c: tuple[float, ...]) -> tuple[float, ...] | None:
+    """``c / |c|`` when squaring would over- or underflow; None for zero or non-finite ``c``.
+
+    Scales by the largest component first: for subnormal components even
+    ``hypot`` rounds, and the result would not be unit.
+    """
+    if not all(math.isfinite(v) for v in c):
+        return None
+    m = max(abs(v) for v in c)
+    if m == 0.0:
+        return None
+    u = tuple(v / m for v in c)
+    n = math.sqrt(sum(v * v for v in u))
+    return tuple(v / n for v in u)
+
+
+# Squared lengths in this range are computed without over- or underflow.
+_N2_MIN, _N2_MAX = 1e-280, 1e280
+
+
 def _unit_axis(axis: Sequence[float]) -> Point:
     ax, ay, az = (float(c) for c in axis)
-    n = math.hypot(ax, ay, az)
-    if not 0.0 < n < _INF:
+    n2 = ax * ax + ay * ay + az * az
+    if _N2_MIN < n2 < _N2_MAX:
+        n = math.sqrt(n2)
+        return (ax / n, ay / n, az / n)
+    u = _unit_slow((ax, ay, az))
+    if u is None:
         raise ArcballError(f"a constraint axis must be a non-zero finite 3-vector, got {tuple(axis)!r}")
-    return (ax / n, ay / n, az / n)
+    return u  # type: ignore[return-value]
 
 
 def constrain_to_axis(point: Sequence[float], axis: Sequence[float]) -> Point:
@@ -284,13 +308,13 @@ def quat_normalize(q: Sequence[float]) -> Quat:
     """``q`` scaled to unit length.  Raises ``ArcballError`` for a zero or non-finite ``q``."""
     w, x, y, z = (float(c) for c in q)
     n2 = w * w + x * x + y * y + z * z
-    if 0.0 < n2 < _INF:
+    if _N2_MIN < n2 < _N2_MAX:
         n = math.sqrt(n2)
         return (w / n, x / n, y / n, z / n)
-    n = math.hypot(w, x, y, z)  # squaring over/underflowed, or q is bad
-    if not 0.0 < n < _INF:
+    u = _unit_slow((w, x, y, z))
+    if u is None:
         raise ArcballError(f"quaternion must be non-zero and finite, got {tuple(q)!r}")
-    return (w / n, x / n, y / n, z / n)
+    return u  # type: ignore[return-value]
 
 
 def quat_conjugate(q: Sequence[float]) -> Quat:
@@ -359,13 +383,20 @@ def snap_to_detent(q: Sequence[float], detent: float) -> Quat:
     w, x, y, z = q
     if not detent:
         return (w, x, y, z)
-    vn = math.sqrt(x * x + y * y + z * z)
-    if vn == 0.0:
-        return (w, x, y, z)
+    vn2 = x * x + y * y + z * z
+    if vn2 > _N2_MIN:
+        vn = math.sqrt(vn2)
+        ux, uy, uz = x / vn, y / vn, z / vn
+    else:
+        u = _unit_slow((x, y, z))  # a tiny vector: squaring would underflow
+        if u is None:
+            return (w, x, y, z)
+        ux, uy, uz = u
+        vn = abs(x * ux + y * uy + z * uz)
     theta = 2.0 * math.atan2(vn, w)
     snapped = round(theta / detent) * detent
-    s = math.sin(0.5 * snapped) / vn
-    return (math.cos(0.5 * snapped), x * s, y * s, z * s)
+    s = math.sin(0.5 * snapped)
+    return (math.cos(0.5 * snapped), ux * s, uy * s, uz * s)
 
 
 # --------------------------------------------------------------------------
@@ -995,19 +1026,27 @@ def quat_normalize_batch(q: np.ndarray) -> np.ndarray:
     """``quat_normalize`` row by row (N, 4).  Raises ``ArcballError`` if any row is zero or non-finite."""
     q = np.asarray(q, dtype=np.float64)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    n2 = w * w + x * x + y * y + z * z
-    if not (np.all(n2 > 0.0) and np.all(n2 < np.inf)):
-        raise ArcballError("quaternions must be non-zero and finite")
-    return q / np.sqrt(n2)[..., None]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):  # odd rows are redone below
+        n2 = w * w + x * x + y * y + z * z
+        out = q / np.sqrt(n2)[..., None]
+    odd = ~((n2 > _N2_MIN) & (n2 < _N2_MAX))
+    if odd.any():
+        flat, oddf = out.reshape(-1, 4), odd.reshape(-1)
+        for i, row in zip(np.flatnonzero(oddf), q.reshape(-1, 4)[oddf].tolist()):
+            flat[i] = quat_normalize(row)  # raises for a zero or non-finite row
+    return out
 
 
 def _snap_batch(q: np.ndarray, detent: float) -> np.ndarray:
-    vn = np.sqrt(q[:, 1] ** 2 + q[:, 2] ** 2 + q[:, 3] ** 2)
+    """``snap_to_detent`` row by row (N, 4); rows with a tiny vector go through the scalar form."""
+    vn2 = q[:, 1] * q[:, 1] + q[:, 2] * q[:, 2] + q[:, 3] * q[:, 3]
+    tiny = ~(vn2 > _N2_MIN)
+    vn = np.sqrt(np.where(tiny, 1.0, vn2))
     theta = 2.0 * np.arctan2(vn, q[:, 0])
     snapped = np.round(theta / detent) * detent
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(vn == 0.0, 1.0, np.sin(0.5 * snapped) / vn)
     out = np.empty_like(q)
-    out[:, 0] = np.where(vn == 0.0, q[:, 0], np.cos(0.5 * snapped))
-    out[:, 1:] = q[:, 1:] * s[:, None]
+    out[:, 0] = np.cos(0.5 * snapped)
+    out[:, 1:] = q[:, 1:] / vn[:, None] * np.sin(0.5 * snapped)[:, None]
+    for i in np.flatnonzero(tiny):
+        out[i] = snap_to_detent(q[i].tolist(), detent)
     return out

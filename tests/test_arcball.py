@@ -765,3 +765,51 @@ def test_quat_helpers():
     m = quat_to_matrix(q)
     for i, e in enumerate([(1, 0, 0), (0, 1, 0), (0, 0, 1)]):
         assert close(tuple(row[i] for row in m), quat_rotate(q, e), 1e-15)
+
+
+def test_nearest_axis_uses_the_papers_front_flip_where_the_compiled_peer_does_not():
+    # Axes with z components: the plane projection of a silhouette point can
+    # fall behind the sphere, the paper flips it to the front, and then that
+    # axis' arc is farther.  transformations' compiled constrain skips the
+    # flip and so picks the other axis here (the note).
+    axes = [(0.0, 1.0, 1.0), (1.0, 0.0, 0.3)]
+    p = map_to_sphere(520, 584, (320, 320), 320)
+    by_hand = []
+    for a in axes:
+        a = unit(a)
+        proj = tuple(pc - ac * dot(p, a) for pc, ac in zip(p, a))
+        c = unit(proj)
+        if c[2] < 0:
+            c = tuple(-v for v in c)
+        by_hand.append(dot(c, p))
+    assert by_hand.index(max(by_hand)) == 1
+    assert nearest_axis(p, axes) == 1
+    ball = Arcball((320, 320), 320, axes=axes, constrain=True)
+    ball.begin(520, 584)
+    assert close(ball.axis, unit(axes[1]), 1e-15)
+    transformations = pytest.importorskip("transformations")
+    import numpy as np
+
+    peer = transformations.arcball_nearest_axis(np.array(p), [np.array(unit(a)) for a in axes])
+    compiled = type(transformations.arcball_constrain_to_axis).__name__ == "builtin_function_or_method"
+    # Its pure-Python fallback does flip, and then agrees with us.
+    assert np.allclose(peer, unit(axes[0] if compiled else axes[1]))
+
+
+@pytest.mark.parametrize(
+    "q",
+    [(1e-160, 1e-160, 0.0, 0.0), (0.0, 5e-324, 5e-324, 0.0), (1e300, -1e300, 1e300, 0.0), (930101.6, -230878.4, 329796.1, 1.8e-78)],
+)
+def test_quat_normalize_is_unit_for_tiny_and_huge_quaternions(q):
+    u = quat_normalize(q)
+    assert abs(math.sqrt(sum(c * c for c in u)) - 1.0) < 1e-15
+
+
+def test_detent_with_a_tiny_rotation_vector_stays_unit():
+    # Nearly opposite constrained points: the drag's vector is ~1e-161, whose square underflows.
+    q = snap_to_detent((-1.0, 1e-161, 0.0, 1e-162), 0.3)
+    assert abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 1e-15
+    ball = Arcball((0.0, 0.0), 1.0, axes=[(-1.3, -1.4e161, -1.65)], constrain=True, detent=0.3)
+    ball.begin(1.0, 0.0)
+    q = ball.drag(-1.0, 1e-150)
+    assert all(math.isfinite(c) for c in q) and abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 1e-12

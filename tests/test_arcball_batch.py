@@ -190,3 +190,15 @@ def test_drag_batch_begins_when_not_dragging_and_handles_leading_nan():
     got = ball.drag_batch(xy)
     assert np.array_equal(got[0], (1.0, 0.0, 0.0, 0.0))
     assert ball.drag_batch(np.zeros((0, 2))).shape == (0, 4)
+
+
+def test_batch_forms_handle_tiny_and_huge_rows_like_the_scalar_forms():
+    q = np.array([[1e-160, 1e-160, 0.0, 0.0], [1e200, 0.0, 0.0, -1e200], [0.3, 0.1, 0.2, 0.9]])
+    got = quat_normalize_batch(q)
+    assert np.max(np.abs(got - rows(quat_normalize, q))) <= TOL
+    assert np.allclose(np.linalg.norm(got, axis=1), 1.0, rtol=0, atol=1e-15)
+    # Detents on a drag whose rotation vector is tiny (opposite points on a constraint circle).
+    snap = ab._snap_batch(np.array([[-1.0, 1e-161, 0.0, 1e-162], [0.9, 0.1, 0.3, 0.2]]), 0.3)
+    want = rows(lambda r: ab.snap_to_detent(r, 0.3), [[-1.0, 1e-161, 0.0, 1e-162], [0.9, 0.1, 0.3, 0.2]])
+    assert np.max(np.abs(snap - want)) <= TOL
+    assert np.allclose(np.linalg.norm(snap, axis=1), 1.0, rtol=0, atol=1e-15)
