@@ -145,23 +145,20 @@ def cobs_encode(data: bytes) -> bytes:
 
 def cobs_decode(data: bytes) -> bytes:
     """Inverse of ``cobs_encode``.  Raises FrameError on a zero byte or a short block."""
-    out = bytearray()
+    if 0 in data:  # one scan in C instead of one per block
+        raise FrameError(f"COBS: zero byte at offset {bytes(data).index(0)}")
+    parts = []
     i, n = 0, len(data)
     while i < n:
         code = data[i]
-        if code == 0:
-            raise FrameError(f"COBS: zero byte at offset {i}")
         end = i + code
         if end > n:
             raise FrameError(f"COBS: block at offset {i} needs {code - 1} bytes, {n - i - 1} left")
-        block = data[i + 1:end]
-        if 0 in block:
-            raise FrameError(f"COBS: zero byte inside block at offset {i}")
-        out += block
+        parts.append(data[i + 1:end])
         i = end
         if code != 0xFF and i < n:
-            out.append(0)
-    return bytes(out)
+            parts.append(b"\x00")
+    return b"".join(parts)
 
 
 # -- frames -------------------------------------------------------------------
@@ -191,22 +188,25 @@ def hello_body(descriptor: bytes, name: str = "", vendor_id: int = 0, product_id
     )
 
 
+def _check_frame(payload: bytes) -> tuple[int, int, int, bytes]:
+    """Length, CRC and version of an un-stuffed frame -> (type, seq, t_us, body).  Raises FrameError."""
+    if len(payload) < MIN_FRAME:
+        raise FrameError(f"too short: {len(payload)} bytes, at least {MIN_FRAME}")
+    if zlib.crc32(memoryview(payload)[:-CRC.size]) != int.from_bytes(payload[-CRC.size:], "little"):
+        raise FrameError("CRC mismatch")
+    version, frame_type, seq, t_us = HEADER.unpack_from(payload)
+    if version != PROTOCOL_VERSION:
+        raise UnsupportedFrame(f"unsupported protocol version {version}")
+    return frame_type, seq, t_us, payload[HEADER_SIZE:-CRC.size]
+
+
 def parse_frame(payload: bytes) -> Hello | InputReport | DescriptorRequest:
     """Parse one un-stuffed frame (raw 32-bit seq and t_us).  Raises FrameError naming the fault.
 
     The CRC is checked first: damage raises FrameError, a CRC-valid frame this
     implementation does not support raises its subclass UnsupportedFrame.
     """
-    if len(payload) < MIN_FRAME:
-        raise FrameError(f"too short: {len(payload)} bytes, at least {MIN_FRAME}")
-    (crc,) = CRC.unpack_from(payload, len(payload) - CRC.size)
-    head = payload[: -CRC.size]
-    if zlib.crc32(head) != crc:
-        raise FrameError("CRC mismatch")
-    version, frame_type, seq, t_us = HEADER.unpack_from(head)
-    body = head[HEADER_SIZE:]
-    if version != PROTOCOL_VERSION:
-        raise UnsupportedFrame(f"unsupported protocol version {version}")
+    frame_type, seq, t_us, body = _check_frame(payload)
     if frame_type == FrameType.INPUT_REPORT:
         return InputReport(seq, t_us, bytes(body))
     if frame_type == FrameType.HELLO:
@@ -220,7 +220,7 @@ def parse_frame(payload: bytes) -> Hello | InputReport | DescriptorRequest:
         descriptor = body[7 + name_len:]
         if len(descriptor) != desc_len:
             raise UnsupportedFrame(f"HELLO: descriptor length {desc_len} but {len(descriptor)} bytes follow")
-        return Hello(seq, t_us, bytes(descriptor), name, vendor_id, product_id, version)
+        return Hello(seq, t_us, bytes(descriptor), name, vendor_id, product_id, PROTOCOL_VERSION)
     if frame_type == FrameType.GET_DESCRIPTOR:
         return DescriptorRequest(seq, t_us)
     raise UnsupportedFrame(f"unknown frame type 0x{frame_type:02x}")
@@ -414,7 +414,10 @@ class Decoder:
     def _chunk(self, chunk: bytes) -> None:
         c = self.counters
         try:
-            frame = parse_frame(cobs_decode(chunk))
+            payload = cobs_decode(chunk)
+            frame_type, seq, t_raw, body = _check_frame(payload)
+            # Input reports are the hot path (up to 8000/s): no intermediate event object.
+            frame = None if frame_type == FrameType.INPUT_REPORT else parse_frame(payload)
         except UnsupportedFrame as exc:
             c["unsupported"] += 1
             c["bytes_skipped"] += len(chunk) + 1
@@ -425,20 +428,20 @@ class Decoder:
             return
         lost_now, late = 0, False
         if self._tracker is not None:
-            kind, lost_now = self._tracker.observe(frame.seq)
+            kind, lost_now = self._tracker.observe(seq)
             t = self._tracker
             c["lost"], c["reordered"], c["resyncs"] = t.lost, t.reordered, t.resyncs
             if kind == "duplicate":
                 c["duplicated"] = t.duplicated
                 return
             late = kind == "late"
-        t_us = self._time.unwrap(frame.t_us)
+        t_us = self._time.unwrap(t_raw)
         c["frames_ok"] += 1
-        if isinstance(frame, InputReport):
-            self._events.append(InputReport(frame.seq, t_us, frame.data, lost_now, late))
+        if frame is None:
+            self._events.append(InputReport(seq, t_us, body, lost_now, late))
         elif isinstance(frame, Hello):
             c["hellos"] += 1
-            self._events.append(Hello(frame.seq, t_us, frame.descriptor, frame.name,
+            self._events.append(Hello(seq, t_us, frame.descriptor, frame.name,
                                       frame.vendor_id, frame.product_id, frame.protocol))
         else:
-            self._events.append(DescriptorRequest(frame.seq, t_us))
+            self._events.append(DescriptorRequest(seq, t_us))
