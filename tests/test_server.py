@@ -345,3 +345,18 @@ def test_encode_once_is_what_the_wire_module_parses(tmp_path):
     client.receive_data(line)
     (msg,) = client.events_received()
     assert msg.to_orientation() == o and msg.seq == 3
+
+
+def test_socket_group_and_mode(tmp_path):
+    import grp
+
+    group = grp.getgrgid(os.getgid()).gr_name  # our own group: chown to it needs no privilege
+
+    async def body():
+        server = Server(TableController())
+        await server.listen_unix(sock_path(tmp_path), mode=0o660, group=group)
+        st = os.stat(sock_path(tmp_path))
+        assert stat.S_IMODE(st.st_mode) == 0o660 and st.st_gid == os.getgid()
+        await server.close()
+
+    run(body())
