@@ -20,10 +20,11 @@ Rules of this module (read these first):
   ``ArcballError`` for a NaN cursor position; ``Arcball.begin``/``drag``
   ignore one (a noisy device must not stop the controller).
 
-The scalar functions use plain floats and ``math`` (one drag costs about a
-microsecond); the ``*_batch`` forms do the same arithmetic in the same order on
-numpy arrays, for replaying long recordings, and agree with the scalar forms to
-rounding.
+The scalar functions use plain floats and ``math``; ``Arcball.drag`` (about
+half a microsecond, see ``bench/bench_arcball.py``) folds the start point and
+start orientation into one linear map at ``begin``.  The ``*_batch`` forms do
+the scalar functions' arithmetic in the same order on numpy arrays, for
+replaying long recordings, and agree with them to rounding (1e-12 is tested).
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ __all__ = [
     "quat_mul_batch",
     "quat_normalize_batch",
     "Arcball",
+    "IDENTITY",
     "VIEW_AXES",
 ]
 
