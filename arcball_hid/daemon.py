@@ -55,6 +55,8 @@ log = logging.getLogger("arcball_hid.daemon")
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
 RESTART_DELAY_S = 1.0
+STOP_WAIT_S = 0.5  # per cancellation attempt when stopping a device
+STOP_ATTEMPTS = 10
 
 
 # ---------------------------------------------------------------------------
@@ -133,20 +135,32 @@ class DeviceRunner:
         self._task = asyncio.get_running_loop().create_task(self._run(), name=f"device:{self.name}")
 
     async def stop(self) -> None:
-        for task in (self._tick_task, self._task):
-            if task is not None:
-                task.cancel()
-        for task in (self._tick_task, self._task):
-            if task is not None:
-                try:
-                    await task
-                except (asyncio.CancelledError, Exception):
-                    pass
-        self._task = self._tick_task = None
+        """Stop the device's tasks and release the device.  Never raises, always returns."""
         if self.source is not None:
+            # First mark the source closed, so its events() loop ends by itself even if a
+            # cancellation is lost (Python 3.11's wait_for can swallow one that races a wakeup).
             try:
                 await self.source.close()
             except Exception:  # a backend's close must not stop the shutdown
+                log.exception("device=%s close failed", self.name)
+        for task in (self._tick_task, self._task):
+            if task is None:
+                continue
+            for _attempt in range(STOP_ATTEMPTS):
+                task.cancel()
+                done, _ = await asyncio.wait({task}, timeout=STOP_WAIT_S)
+                if done:
+                    break
+            else:
+                log.error("device=%s task did not stop after %d cancellations; abandoned", self.name, STOP_ATTEMPTS)
+                continue
+            if not task.cancelled() and task.exception() is not None:
+                log.error("device=%s task ended with %r", self.name, task.exception())
+        self._task = self._tick_task = None
+        if self.source is not None:
+            try:
+                await self.source.close()  # again: the task may have reopened it before it saw the cancel
+            except Exception:
                 log.exception("device=%s close failed", self.name)
             self.source = None
 

@@ -58,6 +58,7 @@ class DaemonProcess:
                    PYTHONPATH=str(ROOT))
         env.pop("ARCBALL_HID_SOCKET", None)
         env.pop("NOTIFY_SOCKET", None)
+        env["PYTHONFAULTHANDLER"] = "1"
         with open(self.log, "wb") as log:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "arcball_hid", "run", "--socket", str(self.socket),
