@@ -813,3 +813,46 @@ def test_detent_with_a_tiny_rotation_vector_stays_unit():
     ball.begin(1.0, 0.0)
     q = ball.drag(-1.0, 1e-150)
     assert all(math.isfinite(c) for c in q) and abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 1e-12
+
+
+def _raw_float(rng: random.Random) -> float:
+    """Any finite float: raw bit patterns (subnormals, 1e300s) mixed with everyday values."""
+    import struct
+
+    while True:
+        k = rng.random()
+        if k < 0.3:
+            v = rng.uniform(-2, 2)
+        elif k < 0.55:
+            v = struct.unpack("d", struct.pack("Q", rng.getrandbits(64)))[0]
+        elif k < 0.75:
+            v = rng.choice([0.0, -0.0, 1.0, -1.0, 1e308, -1e308, 5e-324, -5e-324, 1e-160, 1.7976931348623157e308])
+        else:
+            v = rng.uniform(-1e6, 1e6)
+        if math.isfinite(v):
+            return v
+
+
+@pytest.mark.soak
+def test_soak_fuzz_raw_floats_never_nan_never_off_unit():
+    rng = random.Random(20261212)
+    f = lambda: _raw_float(rng)  # noqa: E731
+    made = 0
+    for _ in range(200_000):
+        axes = rng.choice([None, "view", "body", [(f(), f(), f())], [(0.0, 0.0, -1.0)]])
+        try:
+            ball = Arcball((f(), f()), abs(f()), orientation=(f(), f(), f(), f()), axes=axes,
+                           constrain=True, wrap=rng.random() < 0.5, detent=rng.choice([None, 0.3]))
+        except ArcballError:
+            continue  # a zero radius, axis or quaternion: refused at set-up, as documented
+        made += 1
+        ball.begin(f(), f())
+        for _ in range(3):
+            q = ball.drag(f(), f())
+            assert all(math.isfinite(c) for c in q)
+            assert abs(math.sqrt(sum(c * c for c in q)) - 1.0) < 1e-12
+        ball.end()
+        p0 = map_to_sphere(f(), f(), (0.0, 0.0), 1.0)
+        p1 = map_to_sphere(f(), f(), (0.0, 0.0), 1.0)
+        assert all(math.isfinite(c) for p in arc_points(p0, p1, 5) for c in p)
+    assert made > 100_000
