@@ -19,6 +19,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "run",
     "subscribe",
     "ctl",
+    "devices",
     "record",
     "replay",
 )

@@ -122,3 +122,27 @@ def usage_name(extended_usage: int) -> str:
         return f"Vendor 0x{page:04x}:0x{usage_id:04x}"
     page_name = PAGE_NAMES.get(page, f"Page 0x{page:02x}")
     return f"{page_name} 0x{usage_id:02x}"
+
+
+def application_kind(extended_usage: int) -> str:
+    """A short word for a top-level collection's usage, for listings: mouse, pointer, digitizer..."""
+    page = extended_usage >> 16
+    if extended_usage == GD_MOUSE:
+        return "mouse"
+    if extended_usage == GD_POINTER:
+        return "pointer"
+    if extended_usage == GD_MULTI_AXIS:
+        return "multi-axis"
+    if extended_usage in (GD_JOYSTICK, GD_GAME_PAD):
+        return "joystick"
+    if extended_usage in (GD_KEYBOARD, GD_KEYPAD):
+        return "keyboard"
+    if extended_usage == GD_SYSTEM_CONTROL:
+        return "system-control"
+    if page == DIGITIZERS:
+        return {DIG_TOUCH_SCREEN: "touchscreen", DIG_TOUCH_PAD: "touchpad", DIG_PEN: "pen"}.get(extended_usage, "digitizer")
+    if page == CONSUMER:
+        return "consumer-control"
+    if page >= VENDOR_MIN:
+        return "vendor"
+    return usage_name(extended_usage).lower()

@@ -1,0 +1,214 @@
+"""``hid:VID:PID[:SERIAL][?interface=N]`` and ``hidraw:/dev/hidrawN``: HID devices through hidapi.
+
+* ``hid:046d:c52b`` opens the first HID interface of that USB id whose
+  top-level usage is a pointer (Mouse, Pointer, Multi-axis, a Digitizer),
+  else the first one; ``:SERIAL`` narrows to one unit, ``interface=N`` to one
+  USB interface.  ``hidraw:/dev/hidraw3`` opens that node.
+* The report descriptor comes from hidapi (``get_report_descriptor``, hidapi
+  >= 0.14), else from sysfs ``/sys/class/hidraw/hidrawN/device/report_descriptor``.
+* Reads are nonblocking: ``_read`` drains what is queued and, when nothing is,
+  sleeps 1 ms (hidapi exposes no file descriptor to wait on), so a report
+  waits at most about 1 ms and an 8 kHz device is read in batches.
+* A read error (unplugged) raises SourceGone; ``events()`` reopens the device
+  when it comes back.  Opening fails with a message that names the node and,
+  when the node exists but is not readable, points to the udev rule
+  ``configs/70-arcball-hid.rules``.
+"""
+
+from __future__ import annotations
+
+import abc
+import asyncio
+import os
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+from arcball_hid.errors import DescriptorError, SourceError
+from arcball_hid.hidspec import usages as hut
+from arcball_hid.hidspec.descriptor import ReportDescriptor
+from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.sources.base import Source, SourceGone, split_url
+
+UDEV_RULE = "configs/70-arcball-hid.rules"
+SYSFS_HIDRAW = Path("/sys/class/hidraw")
+POLL_S = 0.001
+MAX_BATCH = 512  # reports drained per _read, so one busy device cannot starve the loop
+POINTER_USAGES = {hut.GD_MOUSE, hut.GD_POINTER, hut.GD_MULTI_AXIS}
+
+# hidapi's hid_bus_type (hidapi >= 0.14) -> linux/input.h BUS_*
+BUS_FROM_HIDAPI = {1: 0x03, 2: 0x05, 3: 0x18, 4: 0x1C}
+
+
+def permission_hint(node: str) -> str:
+    return (f"permission denied on {node}: install the udev rule {UDEV_RULE} "
+            f"(sudo cp {UDEV_RULE} /etc/udev/rules.d/ && sudo udevadm control --reload && sudo udevadm trigger), "
+            "then replug the device")
+
+
+def sysfs_descriptor(node: str) -> bytes | None:
+    """The descriptor the kernel read at probe, from sysfs (readable without access to the node)."""
+    name = os.path.basename(node)
+    try:
+        return (SYSFS_HIDRAW / name / "device" / "report_descriptor").read_bytes()
+    except OSError:
+        return None
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    return value or ""
+
+
+def is_pointer_entry(entry: dict) -> bool:
+    usage = (entry.get("usage_page", 0) << 16) | entry.get("usage", 0)
+    return usage in POINTER_USAGES or entry.get("usage_page") == hut.DIGITIZERS
+
+
+def parse_ids(text: str, url: str, grammar: str) -> tuple[int, int, str]:
+    match = re.fullmatch(r"([0-9a-fA-F]{1,4}):([0-9a-fA-F]{1,4})(?::(.+))?", text)
+    if match is None:
+        raise SourceError(f"{url!r}: expected {grammar} with VID and PID in hex")
+    return int(match.group(1), 16), int(match.group(2), 16), match.group(3) or ""
+
+
+def _hid():
+    try:
+        import hid
+    except ImportError as exc:
+        raise SourceError(f"hidapi is not installed ({exc}); pip install hidapi") from None
+    return hid
+
+
+class _HidapiSource(Source):
+    """Shared by hid: and hidraw:: open a path with hidapi, read nonblocking."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        self._dev = None
+        self._node = ""
+        self._read_size = 64
+
+    @abc.abstractmethod
+    def _find(self) -> dict:
+        """The hidapi enumerate() entry to open; raise SourceGone when it is not connected."""
+
+    async def _connect(self) -> DeviceInfo:
+        hid = _hid()
+        entry = self._find()
+        path = entry["path"]
+        self._node = _text(path)
+        dev = hid.device()
+        try:
+            dev.open_path(path)
+        except (OSError, ValueError) as exc:
+            if os.path.exists(self._node) and not os.access(self._node, os.R_OK | os.W_OK):
+                raise SourceError(f"{self.url!r}: {permission_hint(self._node)}") from None
+            raise SourceError(f"{self.url!r}: cannot open {self._node}: {exc}") from None
+        descriptor = b""
+        try:
+            descriptor = bytes(dev.get_report_descriptor())
+        except (AttributeError, OSError, ValueError):
+            pass
+        if not descriptor:
+            descriptor = sysfs_descriptor(self._node) or b""
+        if not descriptor:
+            dev.close()
+            raise SourceError(f"{self.url!r}: no report descriptor from hidapi or sysfs for {self._node}")
+        try:
+            reports = ReportDescriptor.from_bytes(descriptor).input_reports.values()
+            self._read_size = max([r.size for r in reports] + [8]) + 1
+        except DescriptorError:
+            self._read_size = 64
+        dev.set_nonblocking(1)
+        self._dev = dev
+        manufacturer = _text(entry.get("manufacturer_string")) or _safe(dev.get_manufacturer_string)
+        product = _text(entry.get("product_string")) or _safe(dev.get_product_string)
+        name = " ".join(p for p in (manufacturer, product) if p) or self._node
+        return DeviceInfo(
+            name=name, report_descriptor=descriptor, bus=BUS_FROM_HIDAPI.get(entry.get("bus_type", 1), 0x03),
+            vendor_id=entry.get("vendor_id", 0), product_id=entry.get("product_id", 0),
+            phys=self._node, serial=_text(entry.get("serial_number")),
+        )
+
+    async def _read(self) -> list[RawReport]:
+        dev = self._dev
+        while True:
+            out = []
+            try:
+                while len(out) < MAX_BATCH:
+                    data = dev.read(self._read_size)
+                    if not data:
+                        break
+                    out.append(RawReport(time.monotonic_ns() // 1000, bytes(data)))
+            except (OSError, ValueError) as exc:
+                if out:
+                    return out  # deliver what arrived; the next read reports the loss
+                raise SourceGone(f"{self._node}: read failed ({exc})") from None
+            if out:
+                return out
+            await asyncio.sleep(POLL_S)
+
+    async def _disconnect(self) -> None:
+        dev, self._dev = self._dev, None
+        if dev is not None:
+            try:
+                dev.close()
+            except Exception:  # noqa: BLE001 - closing a vanished device may fail any way; nothing to do
+                pass
+
+
+def _safe(getter) -> str:
+    try:
+        return _text(getter())
+    except (OSError, ValueError):
+        return ""
+
+
+class HidSource(_HidapiSource):
+    SCHEME = "hid"
+    GRAMMAR = "hid:VID:PID[:SERIAL][?interface=N]"
+    OPTIONS = {"interface": int}
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        self.vendor_id, self.product_id, self.serial = parse_ids(self.path, url, self.GRAMMAR)
+
+    def _find(self) -> dict:
+        entries = _hid().enumerate(self.vendor_id, self.product_id)
+        if self.serial:
+            entries = [e for e in entries if _text(e.get("serial_number")) == self.serial]
+        if "interface" in self.options:
+            entries = [e for e in entries if e.get("interface_number") == self.options["interface"]]
+        if not entries:
+            raise SourceGone(f"{self.url!r}: no HID device {self.vendor_id:04x}:{self.product_id:04x}"
+                             + (f" with serial {self.serial!r}" if self.serial else "") + " is connected")
+        pointers = [e for e in entries if is_pointer_entry(e)]
+        return (pointers or entries)[0]
+
+
+class HidrawSource(_HidapiSource):
+    SCHEME = "hidraw"
+    GRAMMAR = "hidraw:/dev/hidrawN"
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        if not re.fullmatch(r"/dev/hidraw\d+", self.path):
+            raise SourceError(f"{url!r}: expected {self.GRAMMAR}")
+
+    def _find(self) -> dict:
+        node = self.path
+        for entry in _hid().enumerate():
+            if _text(entry.get("path")) == node:
+                return entry
+        if not os.path.exists(node):
+            raise SourceGone(f"{self.url!r}: {node} does not exist (device unplugged?)")
+        return {"path": node.encode(), "vendor_id": 0, "product_id": 0}
+
+
+def SOURCE(url: str) -> Source:  # noqa: N802 - the registry's name for "the Source class of this module"
+    """hid: and hidraw: share this module: pick the class by scheme."""
+    scheme, _, _ = split_url(url)
+    return HidrawSource(url) if scheme == "hidraw" else HidSource(url)

@@ -1,0 +1,164 @@
+"""``usb:VID:PID[?interface=N]``: a USB HID device through pyusb (libusb), bypassing the kernel's HID driver.
+
+For devices the kernel does not expose as hidraw, or to take a trackball away
+from the desktop entirely.  On connect: find the device, pick its HID
+interface (class 3; a boot mouse, protocol 2, first, or ``interface=N``),
+detach the kernel driver from that interface if one is bound, claim it, read
+the report descriptor with GET_DESCRIPTOR (HID class, type 0x22), and find
+its interrupt IN endpoint.  On disconnect: release the interface and
+reattach the kernel driver, so the device works as before.
+
+Reads are blocking libusb calls with a 100 ms timeout, run in a worker
+thread so the event loop stays free; a timeout is "nothing yet", a USB error
+(unplugged: ENODEV, EIO, EPIPE) raises SourceGone and ``events()`` reconnects.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import time
+
+from arcball_hid.errors import SourceError
+from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.sources.base import Source, SourceGone
+from arcball_hid.sources.hidraw import UDEV_RULE, parse_ids
+
+HID_CLASS = 3
+BOOT_MOUSE_PROTOCOL = 2
+HID_REPORT_DESCRIPTOR = 0x22
+HID_CLASS_DESCRIPTOR = 0x21
+GET_DESCRIPTOR = 0x06
+READ_TIMEOUT_MS = 100
+
+
+def _usb():
+    try:
+        import usb.core
+        import usb.util
+    except ImportError as exc:
+        raise SourceError(f"pyusb is not installed ({exc}); pip install pyusb") from None
+    return usb
+
+
+def descriptor_length(interface) -> int:
+    """wDescriptorLength of the report descriptor from the interface's HID class descriptor (0x21)."""
+    extra = bytes(getattr(interface, "extra_descriptors", b"") or b"")
+    i = 0
+    while i + 1 < len(extra):
+        length, kind = extra[i], extra[i + 1]
+        if kind == HID_CLASS_DESCRIPTOR and length >= 9:
+            count = extra[i + 5]
+            for k in range(count):
+                at = i + 6 + 3 * k
+                if at + 2 < len(extra) and extra[at] == HID_REPORT_DESCRIPTOR:
+                    return extra[at + 1] | extra[at + 2] << 8
+        if length == 0:
+            break
+        i += length
+    return 4096
+
+
+class UsbSource(Source):
+    SCHEME = "usb"
+    GRAMMAR = "usb:VID:PID[?interface=N]"
+    OPTIONS = {"interface": int}
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        self.vendor_id, self.product_id, _ = parse_ids(self.path, url, self.GRAMMAR)
+        self._dev = None
+        self._interface = None
+        self._endpoint = None
+        self._detached = False
+
+    def _pick_interface(self, dev):
+        interfaces = [i for cfg in dev for i in cfg if i.bInterfaceClass == HID_CLASS]
+        if "interface" in self.options:
+            interfaces = [i for i in interfaces if i.bInterfaceNumber == self.options["interface"]]
+        if not interfaces:
+            raise SourceError(f"{self.url!r}: {self.vendor_id:04x}:{self.product_id:04x} has no HID interface"
+                              + (f" {self.options['interface']}" if "interface" in self.options else ""))
+        mice = [i for i in interfaces if i.bInterfaceProtocol == BOOT_MOUSE_PROTOCOL]
+        return (mice or interfaces)[0]
+
+    async def _connect(self) -> DeviceInfo:
+        usb = _usb()
+        dev = usb.core.find(idVendor=self.vendor_id, idProduct=self.product_id)
+        if dev is None:
+            raise SourceGone(f"{self.url!r}: no USB device {self.vendor_id:04x}:{self.product_id:04x} is connected")
+        try:
+            intf = self._pick_interface(dev)
+            number = intf.bInterfaceNumber
+            if dev.is_kernel_driver_active(number):
+                dev.detach_kernel_driver(number)
+                self._detached = True
+            usb.util.claim_interface(dev, number)
+            self._dev, self._interface = dev, number
+            descriptor = bytes(dev.ctrl_transfer(0x81, GET_DESCRIPTOR, HID_REPORT_DESCRIPTOR << 8, number,
+                                                 descriptor_length(intf)))
+            endpoint = usb.util.find_descriptor(
+                intf, custom_match=lambda e: usb.util.endpoint_direction(e.bEndpointAddress) == usb.util.ENDPOINT_IN
+                and usb.util.endpoint_type(e.bmAttributes) == usb.util.ENDPOINT_TYPE_INTR)
+            if endpoint is None:
+                raise SourceError(f"{self.url!r}: interface {number} has no interrupt IN endpoint")
+            self._endpoint = endpoint
+            name = " ".join(p for p in (_string(usb, dev, dev.iManufacturer), _string(usb, dev, dev.iProduct)) if p)
+        except usb.core.USBError as exc:
+            await self._disconnect()
+            if exc.errno in (errno.EACCES, errno.EPERM):
+                raise SourceError(f"{self.url!r}: permission denied on the USB device: install the udev rule "
+                                  f"{UDEV_RULE} and replug") from None
+            raise SourceError(f"{self.url!r}: cannot open: {exc}") from None
+        except SourceError:
+            await self._disconnect()
+            raise
+        return DeviceInfo(name=name or f"USB {self.vendor_id:04x}:{self.product_id:04x}", report_descriptor=descriptor,
+                          bus=0x03, vendor_id=self.vendor_id, product_id=self.product_id,
+                          phys=f"usb-{getattr(dev, 'bus', 0)}-{getattr(dev, 'address', 0)}/input{number}")
+
+    def _read_blocking(self) -> bytes | None:
+        usb = _usb()
+        ep = self._endpoint
+        try:
+            return bytes(ep.read(ep.wMaxPacketSize, timeout=READ_TIMEOUT_MS))
+        except usb.core.USBTimeoutError:
+            return None
+
+    async def _read(self) -> list[RawReport]:
+        usb = _usb()
+        loop = asyncio.get_running_loop()
+        while True:
+            try:
+                data = await loop.run_in_executor(None, self._read_blocking)
+            except usb.core.USBError as exc:
+                raise SourceGone(f"{self.url!r}: read failed ({exc})") from None
+            if data:
+                return [RawReport(time.monotonic_ns() // 1000, data)]
+
+    async def _disconnect(self) -> None:
+        usb = _usb()
+        dev, number = self._dev, self._interface
+        self._dev = self._interface = self._endpoint = None
+        if dev is None:
+            return
+        for step in (lambda: usb.util.release_interface(dev, number),
+                     lambda: dev.attach_kernel_driver(number) if self._detached else None,
+                     lambda: usb.util.dispose_resources(dev)):
+            try:
+                step()
+            except Exception:  # noqa: BLE001 - the device may be gone; reattaching is best effort
+                pass
+        self._detached = False
+
+
+def _string(usb, dev, index: int) -> str:
+    if not index:
+        return ""
+    try:
+        return usb.util.get_string(dev, index) or ""
+    except (usb.core.USBError, ValueError):
+        return ""
+
+
+SOURCE = UsbSource

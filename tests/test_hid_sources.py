@@ -1,0 +1,264 @@
+"""hid:, hidraw:, usb: and evdev: sources against fakes of hidapi, pyusb and python-evdev.
+
+This machine has no HID hardware, no /dev/hidraw and no uhid, so each backend
+is tested against a fake of the object its library returns (``hid.device`` and
+``hid.enumerate``; ``usb.core.find``'s Device and the ``usb.util`` calls on it;
+``evdev.InputDevice``), see tests/devices/fakes.py.  Our Source classes, the
+Source base's reconnect loop and the decoder are the real code.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+
+import evdev
+import hid
+import pytest
+from devices import DATA, load_hex
+from devices.fakes import (
+    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInputDevice, FakeInterface, FakeUsbDevice, HidWorld,
+    hid_class_descriptor, install_usb,
+)
+
+from arcball_hid.errors import SourceError
+from arcball_hid.hidspec.decode import PointerDecoder
+from arcball_hid.hidspec.recording import Recording
+from arcball_hid.reports import RawReport
+from arcball_hid.sources import hidraw as hidraw_module
+from arcball_hid.sources import open_source
+from arcball_hid.sources.base import Connected, Disconnected, Source
+
+MS = load_hex(DATA / "descriptors" / "microsoft-optical-mouse-tilt-wheel.hex")[0]
+KENSINGTON = load_hex(DATA / "descriptors" / "kensington-expert-mouse-pro-trackball.hex")[0]
+KEYBOARD = bytes([0x05, 0x01, 0x09, 0x06, 0xa1, 0x01, 0x05, 0x07, 0x19, 0xe0, 0x29, 0xe7, 0x15, 0x00, 0x25, 0x01,
+                  0x75, 0x01, 0x95, 0x08, 0x81, 0x02, 0xc0])
+
+
+@pytest.fixture(autouse=True)
+def fast_reconnect(monkeypatch):
+    monkeypatch.setattr(Source, "RECONNECT_DELAY_S", 0.01)
+
+
+async def run_script(source, script):
+    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop."""
+    seen = []
+    async for event in source.events():
+        seen.append(event)
+        if script(event, seen) or len(seen) > 500:
+            break
+    await source.close()
+    return seen
+
+
+def install_hid(monkeypatch, devices):
+    world = HidWorld(devices)
+    monkeypatch.setattr(hid, "enumerate", world.enumerate)
+    monkeypatch.setattr(hid, "device", world.device)
+    return world
+
+
+def test_hid_source_reads_reports_and_reconnects_after_unplug(monkeypatch):
+    mouse = FakeHid(b"/dev/hidraw4", 0x045E, 0x00D1, MS, manufacturer="Microsoft", product="Optical Mouse",
+                    queue=[b"\x11\x01\x05\xfb\x00\x00", b"\x11\x00\x01\x01\x00\x00"])
+    install_hid(monkeypatch, [mouse])
+    source = open_source("hid:045e:00d1")
+
+    def script(event, seen):
+        reports = [e for e in seen if isinstance(e, RawReport)]
+        if len(reports) == 2 and mouse.present and not any(isinstance(e, Disconnected) for e in seen):
+            mouse.present = False  # unplugged: the next read fails
+        if isinstance(event, Disconnected) and not mouse.present:
+            mouse.present = True
+            mouse.queue.append(b"\x11\x00\x07\x00\x00\x00")
+        return len(reports) == 3
+
+    seen = asyncio.run(run_script(source, script))
+    connected = [e for e in seen if isinstance(e, Connected)]
+    assert len(connected) == 2 and mouse.opens == 2
+    info = connected[0].info
+    assert (info.name, info.vendor_id, info.product_id, info.report_descriptor, info.phys) == (
+        "Microsoft Optical Mouse", 0x045E, 0x00D1, MS, "/dev/hidraw4")
+    assert any(isinstance(e, Disconnected) and "read failed" in e.reason for e in seen)
+    decoder = PointerDecoder(info.report_descriptor)
+    reports = [decoder.decode(e) for e in seen if isinstance(e, RawReport)]
+    assert [(r.buttons, r.dx, r.dy) for r in reports] == [((1,), 5, -5), ((), 1, 1), ((), 7, 0)]
+    assert source.counters["connects"] == 2 and source.counters["reports"] == 3
+
+
+def test_hid_source_picks_the_pointer_interface_and_the_serial(monkeypatch):
+    keyboard = FakeHid(b"/dev/hidraw1", 0x047D, 0x1002, KEYBOARD, usage=6, serial="A1", queue=[b"\x00"])
+    ball_a = FakeHid(b"/dev/hidraw2", 0x047D, 0x1002, KENSINGTON, serial="A1", interface=1, queue=[b"\x01\x02\x03\x00\x00"])
+    ball_b = FakeHid(b"/dev/hidraw3", 0x047D, 0x1002, KENSINGTON, serial="B2", interface=1, queue=[b"\x02\x00\x00\x00\x00"])
+    install_hid(monkeypatch, [keyboard, ball_a, ball_b])
+    seen = asyncio.run(run_script(open_source("hid:047d:1002"), lambda e, s: isinstance(e, RawReport)))
+    assert seen[0].info.phys == "/dev/hidraw2" and seen[1].data == b"\x01\x02\x03\x00\x00"
+    seen = asyncio.run(run_script(open_source("hid:047d:1002:B2"), lambda e, s: isinstance(e, RawReport)))
+    assert seen[0].info.phys == "/dev/hidraw3"
+    seen = asyncio.run(run_script(open_source("hid:047d:1002?interface=0"), lambda e, s: True))
+    assert seen[0].info.phys == "/dev/hidraw1"
+
+
+def test_descriptor_from_sysfs_when_hidapi_cannot_give_it(monkeypatch, tmp_path):
+    mouse = FakeHid(b"/dev/hidraw7", 0x045E, 0x00D1, MS, hidapi_descriptor=False)
+    install_hid(monkeypatch, [mouse])
+    (tmp_path / "hidraw7" / "device").mkdir(parents=True)
+    (tmp_path / "hidraw7" / "device" / "report_descriptor").write_bytes(MS)
+    monkeypatch.setattr(hidraw_module, "SYSFS_HIDRAW", tmp_path)
+    seen = asyncio.run(run_script(open_source("hidraw:/dev/hidraw7"), lambda e, s: True))
+    assert isinstance(seen[0], Connected) and seen[0].info.report_descriptor == MS
+
+
+def test_not_connected_and_permission_denied_say_why(monkeypatch):
+    install_hid(monkeypatch, [])
+    seen = asyncio.run(run_script(open_source("hid:1234:5678"), lambda e, s: True))
+    assert "no HID device 1234:5678 is connected" in seen[0].reason
+    mouse = FakeHid(b"/dev/hidraw5", 0x045E, 0x00D1, MS)
+    world = install_hid(monkeypatch, [mouse])
+
+    class Refusing(type(world.device())):
+        def open_path(self, path):
+            raise OSError("open failed")
+
+    monkeypatch.setattr(hid, "device", lambda: Refusing(world))
+    monkeypatch.setattr(hidraw_module.os.path, "exists", lambda p: p == "/dev/hidraw5")
+    monkeypatch.setattr(hidraw_module.os, "access", lambda p, mode: False)
+    seen = asyncio.run(run_script(open_source("hid:045e:00d1"), lambda e, s: True))
+    assert "permission denied on /dev/hidraw5" in seen[0].reason and "configs/70-arcball-hid.rules" in seen[0].reason
+
+
+def test_bad_specs_fail_at_construction():
+    for url, message in (("hid:zz:1", "expected hid:VID:PID"), ("hidraw:/dev/sda", "expected hidraw:/dev/hidrawN"),
+                         ("usb:1", "expected usb:VID:PID"), ("hid:1:2?iface=1", "unknown option 'iface'"),
+                         ("evdev:/dev/input/event1?grab=maybe", "bad value 'maybe'")):
+        with pytest.raises(SourceError, match=message):
+            open_source(url)
+
+
+def usb_trackball() -> FakeUsbDevice:
+    keyboard = FakeInterface(0, 3, 1, hid_class_descriptor(len(KEYBOARD)), [FakeEndpoint(0x82)])
+    ball = FakeInterface(1, 3, 2, hid_class_descriptor(len(KENSINGTON)), [FakeEndpoint(0x02, 0x03), FakeEndpoint(0x81, 0x03, 5)])
+    return FakeUsbDevice(0x047D, 0x1002, KENSINGTON, [keyboard, ball])
+
+
+def test_usb_source_detaches_claims_reads_and_reattaches(monkeypatch):
+    dev = usb_trackball()
+    dev.queue = [b"\x01\xff\x02\x00\x00", b"\x00\x01\x00\x01\x00"]
+    install_usb(monkeypatch, [dev])
+    seen = asyncio.run(run_script(open_source("usb:047d:1002"),
+                                  lambda e, s: sum(isinstance(x, RawReport) for x in s) == 2))
+    info = seen[0].info
+    assert (info.name, info.report_descriptor, info.phys) == ("Kensington Expert Mouse", KENSINGTON, "usb-1-7/input1")
+    assert [e.data for e in seen if isinstance(e, RawReport)] == [b"\x01\xff\x02\x00\x00", b"\x00\x01\x00\x01\x00"]
+    # GET_DESCRIPTOR(Report) on interface 1 with the length from its HID class descriptor
+    assert ("ctrl", 0x81, 0x06, 0x2200, 1, len(KENSINGTON)) in dev.calls
+    steps = [c[0] for c in dev.calls if c[0] != "ctrl"]
+    assert steps == ["detach", "claim", "release", "attach", "dispose"]
+    assert dev.kernel_driver[1] is True and dev.kernel_driver[0] is True  # the keyboard interface was left alone
+
+
+def test_usb_source_reconnects_when_the_device_comes_back(monkeypatch):
+    dev = usb_trackball()
+    dev.queue = [b"\x01\x00\x00\x00\x00"]
+    install_usb(monkeypatch, [dev])
+
+    def script(event, seen):
+        if isinstance(event, RawReport) and len([e for e in seen if isinstance(e, RawReport)]) == 1:
+            dev.present = False
+        if isinstance(event, Disconnected) and not dev.present:
+            dev.present = True
+            dev.queue.append(b"\x02\x00\x00\x00\x00")
+        return len([e for e in seen if isinstance(e, RawReport)]) == 2
+
+    seen = asyncio.run(run_script(open_source("usb:047d:1002"), script))
+    assert sum(isinstance(e, Connected) for e in seen) == 2
+    assert any(isinstance(e, Disconnected) and "read failed" in e.reason for e in seen)
+    assert dev.calls.count(("attach", 1)) == 2  # the kernel driver went back both times
+
+
+def evdev_mouse() -> FakeEvdevNode:
+    caps = {1: [0x110, 0x111, 0x112], 2: [0, 1, 6, 8, 11, 12]}
+    return FakeEvdevNode("/dev/input/event5", "Kensington SlimBlade Trackball", caps)
+
+
+def install_evdev(monkeypatch, nodes):
+    FakeInputDevice.nodes = {n.path: n for n in nodes}
+    monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
+    monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))
+
+
+def test_evdev_source_grabs_synthesizes_hid_and_packs_frames(monkeypatch):
+    node = evdev_mouse()
+    node.keys_down = {0x111}  # right button already held when we connect
+    node.push((2, 0, 3), (2, 0, 2), (2, 1, -4), (2, 11, 60), (0, 0, 0))  # REL_X 3+2, REL_Y -4, wheel hi-res 60
+    node.push((1, 0x110, 1), (2, 12, -120), (0, 0, 0))  # left down, hwheel hi-res -120
+    node.push((1, 0x111, 0), (0, 0, 0))  # right up
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    seen = asyncio.run(run_script(source, lambda e, s: sum(isinstance(x, RawReport) for x in s) == 3))
+    assert node.grabs == 1 and not node.grabbed  # grabbed while open, released by close()
+    info = seen[0].info
+    assert info.name == "Kensington SlimBlade Trackball" and (info.vendor_id, info.product_id) == (0x047D, 0x2041)
+    decoder = PointerDecoder(info.report_descriptor)
+    assert decoder.axes["wheel"].resolution_multiplier == 120 and decoder.buttons == 3
+    reports = [decoder.decode(e) for e in seen if isinstance(e, RawReport)]
+    assert [(r.buttons, r.dx, r.dy, r.wheel, r.hwheel) for r in reports] == [
+        ((2,), 5, -4, 60, 0), ((1, 2), 0, 0, 0, -120), ((1,), 0, 0, 0, 0)]
+
+
+def test_evdev_syn_dropped_resyncs_and_is_counted(monkeypatch):
+    node = evdev_mouse()
+    node.push((2, 0, 1), (0, 3, 0), (2, 0, 50), (1, 0x110, 1), (0, 0, 0))  # SYN_DROPPED: the rest of the frame is stale
+    node.push((2, 0, 2), (0, 0, 0))
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5?grab=0")
+    node.keys_down = {0x112}  # what the device says is held when we re-read after the drop
+    seen = asyncio.run(run_script(source, lambda e, s: sum(isinstance(x, RawReport) for x in s) == 2))
+    decoder = PointerDecoder(seen[0].info.report_descriptor)
+    reports = [decoder.decode(e) for e in seen if isinstance(e, RawReport)]
+    assert [(r.buttons, r.dx) for r in reports] == [((3,), 0), ((3,), 2)]
+    assert source.counters["dropped"] == 1 and node.grabs == 0
+
+
+def test_evdev_unplug_reconnect_permission_and_tablet(monkeypatch):
+    node = evdev_mouse()
+    node.push((2, 0, 1), (0, 0, 0))
+    install_evdev(monkeypatch, [node])
+
+    def script(event, seen):
+        if isinstance(event, RawReport) and node.present and sum(isinstance(x, Connected) for x in seen) == 1:
+            node.present = False
+        if isinstance(event, Disconnected) and not node.present:
+            node.present = True
+            node.push((2, 1, 9), (0, 0, 0))
+        return sum(isinstance(x, RawReport) for x in seen) == 2
+
+    seen = asyncio.run(run_script(open_source("evdev:/dev/input/event5"), script))
+    assert sum(isinstance(e, Connected) for e in seen) == 2 and node.grabs == 2
+    node.readable = False
+    seen = asyncio.run(run_script(open_source("evdev:/dev/input/event5"), lambda e, s: True))
+    assert "configs/70-arcball-hid.rules" in seen[0].reason
+    tablet = FakeEvdevNode("/dev/input/event9", "Tablet", {1: [0x14A], 3: [(0, AbsInfo(100, 0, 4095, 0, 0, 10)), (1, AbsInfo(200, 0, 2047, 0, 0, 10))]})
+    tablet.push((3, 0, 1000), (1, 0x14A, 1), (0, 0, 0))
+    install_evdev(monkeypatch, [tablet])
+    seen = asyncio.run(run_script(open_source("evdev:/dev/input/event9"), lambda e, s: isinstance(e, RawReport)))
+    decoder = PointerDecoder(seen[0].info.report_descriptor)
+    report = decoder.decode(seen[-1])
+    assert (report.buttons, report.x, report.y) == ((1,), 1000, 200)  # y from the absinfo read at connect
+    assert decoder.axes["x"].logical_max == 4095 and decoder.axes["y"].logical_max == 2047
+
+
+def test_record_an_evdev_device_and_replay_it(monkeypatch, tmp_path):
+    """The synthesized descriptor makes an evdev device recordable like any HID device."""
+    from arcball_hid.commands.record import record
+
+    node = evdev_mouse()
+    for i in range(5):
+        node.push((2, 0, i), (2, 1, -i), (0, 0, 0))
+    install_evdev(monkeypatch, [node])
+    out = io.StringIO()
+    written = asyncio.run(record("evdev:/dev/input/event5", out, io.StringIO(), count=5))
+    assert written == 5
+    rec = Recording.from_text(out.getvalue())
+    decoder = PointerDecoder(rec.infos[0].report_descriptor)
+    assert [(r.dx, r.dy) for r in map(decoder.decode, rec.packed.reports())] == [(i, -i) for i in range(5)]
