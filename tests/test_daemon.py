@@ -245,30 +245,36 @@ def test_bad_config_exits_2_naming_file_and_key(workdir):
     assert "bad.toml" in proc.stderr and "state_interval_ms" in proc.stderr
 
 
-def test_ctl_and_subscribe_commands(workdir, pty_device):
+def test_ctl_and_subscribe_commands(workdir, pty_device, monkeypatch, capsys):
+    """The real CLI entry point (cli.main, in this process) against the real daemon."""
+    from arcball_hid.cli import main
+
     pty_device()
     d = DaemonProcess(workdir, "--device", f"ball=serial:{workdir / 'ttyACM0'}").start()
-    env = dict(os.environ, ARCBALL_HID_SOCKET=str(d.socket), PYTHONPATH=str(ROOT))
+    monkeypatch.setenv("ARCBALL_HID_SOCKET", str(d.socket))
 
-    def cli(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "arcball_hid", *args], capture_output=True, text=True,
-                              timeout=30, env=env, cwd=str(ROOT))
+    def cli(*args: str) -> tuple[int, str, str]:
+        code = main(list(args))
+        out = capsys.readouterr()
+        return code, out.out, out.err
 
     try:
-        out = cli("ctl", "set", "0", "1", "0", "0")
-        assert out.returncode == 0, out.stderr
-        assert json.loads(out.stdout)["q"] == [0.0, 1.0, 0.0, 0.0]
-        out = cli("ctl", "status")
-        assert out.returncode == 0 and json.loads(out.stdout)["devices"][0]["name"] == "ball"
-        assert cli("ctl", "get", "--device", "ghost").returncode == 1
-        assert cli("ctl", "set", "0", "0", "0", "0").returncode == 2
-        out = cli("subscribe", "--count", "5", "--format", "euler")
-        assert out.returncode == 0, out.stderr
-        lines = out.stdout.splitlines()
+        code, out, err = cli("ctl", "set", "0", "1", "0", "0")
+        assert code == 0, err
+        assert json.loads(out)["q"] == [0.0, 1.0, 0.0, 0.0]
+        code, out, _ = cli("ctl", "status")
+        assert code == 0 and json.loads(out)["devices"][0]["name"] == "ball"
+        assert cli("ctl", "get", "--device", "ghost")[0] == 1
+        assert cli("ctl", "set", "0", "0", "0", "0")[0] == 2
+        code, out, err = cli("subscribe", "--count", "5", "--format", "euler")
+        assert code == 0, err
+        lines = out.splitlines()
         assert len(lines) == 5 and all(line.split()[0] == "ball" and len(line.split()) == 6 for line in lines)
-        out = cli("ctl", "reset")
-        assert json.loads(out.stdout)["q"] == [1.0, 0.0, 0.0, 0.0]
+        code, out, _ = cli("ctl", "reset")
+        assert json.loads(out)["q"] == [1.0, 0.0, 0.0, 0.0]
+        code, out, _ = cli("ctl", "--socket", str(d.socket), "get")
+        assert code == 0 and json.loads(out)["device"] == "ball"
     finally:
         assert d.stop() == 0
-    out = cli("ctl", "status")
-    assert out.returncode == 1 and "cannot reach" in out.stderr
+    code, _, err = cli("ctl", "status")
+    assert code == 1 and "cannot reach" in err
