@@ -98,11 +98,11 @@ class FilterSettings:
     """``[device.filter]``: jitter removal on the cursor position (filters.py)."""
 
     enabled: bool = _setting(True, "run the 1-euro filter (false = raw position, no lag at all)")
-    min_cutoff_hz: float = _setting(10.0, "1-euro cutoff at zero speed (lower = less jitter, more lag when slow)",
+    min_cutoff_hz: float = _setting(30.0, "1-euro cutoff at zero speed (lower = less jitter, more lag when slow)",
                                     min=0.0, min_exclusive=True)
-    beta: float = _setting(150.0, "1-euro speed coefficient, per radius/second (higher = less lag when fast)",
+    beta: float = _setting(1000.0, "1-euro speed coefficient, per radius/second (higher = less lag when fast)",
                            min=0.0)
-    d_cutoff_hz: float = _setting(10.0, "cutoff of the speed estimate the 1-euro filter uses",
+    d_cutoff_hz: float = _setting(50.0, "cutoff of the speed estimate the 1-euro filter uses",
                                   min=0.0, min_exclusive=True)
     dead_band: int = _setting(2, "counts the position must move before the output follows (0 = off)", min=0)
     settle_ms: float = _setting(30.0, "after this long without new counts the output snaps to the exact position",

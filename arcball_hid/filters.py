@@ -10,7 +10,8 @@ time always an argument):
   Casiez, Roussel and Vogel's 1-euro filter (CHI 2012) with one speed for
   both axes (so a diagonal motion is not distorted); ``NoFilter`` passes through.
 * ``DeadBand`` works on integer counts: the output holds until the input has
-  moved more than ``band`` counts on an axis, then jumps to the input exactly.
+  moved more than ``band`` counts on an axis, then jumps to the input exactly;
+  while the motion goes on in the same direction it follows every count.
   ``band = 2`` holds through +-1 count of sensor jitter.
 * ``PositionFilter`` is the chain the pipeline uses: dead band (counts), then
   the frame's conversion to radii, then the 1-euro filter, and a *settle* rule:
@@ -103,24 +104,41 @@ class OneEuroFilter:
 
 
 class DeadBand:
-    """Integer dead band with hysteresis: holds until the input leaves ``band`` counts."""
+    """Integer dead band with hysteresis and backlash, per axis.
 
-    __slots__ = ("band", "x", "y")
+    An axis holds until its input has moved more than ``band`` counts, then jumps
+    to the input exactly.  Once moving, a further step *in the same direction*
+    within ``follow_us`` of the last one is followed at once (so slow, steady
+    motion is not held back by the band); a reversal needs the band again.
+    Sensor jitter at rest reverses all the time, so it stays inside the band.
+    """
 
-    def __init__(self, band: int) -> None:
+    __slots__ = ("band", "follow_us", "x", "y", "sx", "sy", "tx", "ty")
+
+    def __init__(self, band: int, follow_us: int = 0) -> None:
         if band < 0:
             raise ValueError("dead band must be >= 0 counts")
         self.band = int(band)
-        self.x = 0
-        self.y = 0
+        self.follow_us = int(follow_us)
+        self.reset(0, 0)
 
     def reset(self, x: int, y: int) -> None:
         self.x, self.y = x, y
+        self.sx = self.sy = 0  # direction of the last motion per axis (0 = at rest)
+        self.tx = self.ty = 0
 
-    def filter(self, x: int, y: int) -> tuple[int, int]:
-        """The held position after input (x, y); jumps to the input exactly when it leaves the band."""
-        if abs(x - self.x) > self.band or abs(y - self.y) > self.band:
-            self.x, self.y = x, y
+    def filter(self, x: int, y: int, t_us: int = 0) -> tuple[int, int]:
+        """The held position after input (x, y) at ``t_us``."""
+        d = x - self.x
+        if d:
+            s = 1 if d > 0 else -1
+            if (s == self.sx and t_us - self.tx < self.follow_us) or abs(d) > self.band:
+                self.x, self.sx, self.tx = x, s, t_us
+        d = y - self.y
+        if d:
+            s = 1 if d > 0 else -1
+            if (s == self.sy and t_us - self.ty < self.follow_us) or abs(d) > self.band:
+                self.y, self.sy, self.ty = y, s, t_us
         return self.x, self.y
 
 
@@ -139,7 +157,8 @@ class PositionFilter:
     def __init__(self, settings: FilterSettings, frame: SensorFrame) -> None:
         self.frame = frame
         self.settings = settings
-        self.band = DeadBand(settings.dead_band)
+        self.settle_us = int(round(settings.settle_ms * 1000))
+        self.band = DeadBand(settings.dead_band, self.settle_us)
         self.euro: Filter = (OneEuroFilter(settings.min_cutoff_hz, settings.beta, settings.d_cutoff_hz)
                              if settings.enabled else NoFilter())
         self.settle_us = int(round(settings.settle_ms * 1000))
@@ -173,7 +192,7 @@ class PositionFilter:
     def _update(self, t_us: int, sample: bool = True) -> Cursor:
         raw = self.raw
         still = t_us - self._t_raw >= self.settle_us
-        hx, hy = self.band.filter(raw.x, raw.y)
+        hx, hy = self.band.filter(raw.x, raw.y, t_us)
         if still and (hx != raw.x or hy != raw.y):
             # The counts have stayed put inside the band: that is where the device rests.
             self.band.reset(raw.x, raw.y)

@@ -148,7 +148,7 @@ class Pipeline:
         if event == BEGIN:
             self._begin(t, buttons, before)
             if self.clutch.mode == "button":
-                cur = self.filter.reset(counts, t)
+                cur = self._press(before, counts, t)
             self.arcball.drag(cur.x, cur.y)
         elif self.arcball.dragging and event is None:
             self.arcball.drag(cur.x, cur.y)
@@ -182,6 +182,16 @@ class Pipeline:
             start = self.frame.to_cursor(before)
         self.arcball.begin(start.x, start.y)
         self.counters["drags"] += 1
+
+    def _press(self, before: Counts, counts: Counts, t: int) -> Cursor:
+        """The filter at a button press: it starts where the drag starts, and the
+        press report's counts go through the dead band (so jitter at the press
+        turns nothing), or, if they left it, are taken exactly."""
+        self.filter.reset(before, t)
+        cur = self.filter.feed(counts, t)
+        if self.filter.held != before:
+            cur = self.filter.reset(counts, t)
+        return cur
 
     def _end(self, t: int, before: Counts | None = None) -> None:
         if before is not None and self.clutch.mode == "button":
@@ -339,7 +349,8 @@ class Pipeline:
         button_mode = clutch.mode == "button"
         drag_bits = sum(1 << (b - 1) for b in clutch.buttons if b > 0)
         rest_us, start_counts = clutch.rest_us, clutch.start_counts
-        band_w, settle, enabled = filt.band.band, filt.settle_us, fs.enabled
+        band = filt.band
+        band_w, follow, settle, enabled = band.band, band.follow_us, filt.settle_us, fs.enabled
         mincut, beta, dcut = fs.min_cutoff_hz, fs.beta, fs.d_cutoff_hz
         two_pi = 2.0 * math.pi
         scale = frame.counts_per_radius
@@ -357,10 +368,11 @@ class Pipeline:
 
         # The filter's and clutch's state, in locals (written back by store()).
         def load():
-            nonlocal rx, ry, bx, by, hx, hy, ocx, ocy, t_raw, t_held, snapped, et, ex, ey, edx, edy
+            nonlocal rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, ocx, ocy, t_raw, t_held, snapped, et, ex, ey, edx, edy
             nonlocal dragging, t_motion, rest_x, rest_y, ox, oy
             rx, ry = filt.raw
-            bx, by = filt.band.x, filt.band.y
+            bx, by = band.x, band.y
+            bsx, bsy, btx, bty = band.sx, band.sy, band.tx, band.ty
             hx, hy = filt.held
             ocx, ocy = filt.out
             t_raw, t_held, snapped = filt._t_raw, filt._t_held, filt._snapped
@@ -372,7 +384,8 @@ class Pipeline:
 
         def store():
             filt.raw = Counts(rx, ry)
-            filt.band.x, filt.band.y = bx, by
+            band.x, band.y = bx, by
+            band.sx, band.sy, band.tx, band.ty = bsx, bsy, btx, bty
             filt.held = Counts(hx, hy)
             filt.out = Cursor(ocx, ocy)
             filt._t_raw, filt._t_held, filt._snapped = t_raw, t_held, snapped
@@ -381,7 +394,7 @@ class Pipeline:
             clutch.dragging, clutch._t_motion = dragging, t_motion
             self._rest = Counts(rest_x, rest_y)
 
-        rx = ry = bx = by = hx = hy = t_raw = t_held = et = 0
+        rx = ry = bx = by = bsx = bsy = btx = bty = hx = hy = t_raw = t_held = et = 0
         ex = ey = edx = edy = 0.0
         rest_x = rest_y = ox = oy = t_motion = 0
         ocx = ocy = 0.0
@@ -416,10 +429,18 @@ class Pipeline:
                 rx, ry = cx, cy
                 t_raw = t
             still = t - t_raw >= settle
-            if abs(rx - bx) > band_w or abs(ry - by) > band_w:
-                bx, by = rx, ry
+            d = rx - bx
+            if d:
+                sgn = 1 if d > 0 else -1
+                if (sgn == bsx and t - btx < follow) or abs(d) > band_w:
+                    bx, bsx, btx = rx, sgn, t
+            d = ry - by
+            if d:
+                sgn = 1 if d > 0 else -1
+                if (sgn == bsy and t - bty < follow) or abs(d) > band_w:
+                    by, bsy, bty = ry, sgn, t
             if still and (bx != rx or by != ry):
-                bx, by = rx, ry
+                bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
             if bx != hx or by != hy:
                 hx, hy = bx, by
                 t_held = t
@@ -479,7 +500,7 @@ class Pipeline:
                 store()
                 self._begin(t, buttons, Counts(before_x, before_y))
                 if button_mode:
-                    filt.reset(Counts(cx, cy), t)
+                    self._press(Counts(before_x, before_y), Counts(cx, cy), t)
                 load()
                 last_x, last_y = ocx, ocy
                 q_out[k] = last_q = drag(ocx, ocy)
