@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from cobs import cobs  # noqa: E402
 
+from arcball_hid.errors import FrameError  # noqa: E402
 from arcball_hid.framing import Decoder, cobs_decode  # noqa: E402
 from firmware_sim import Faults, Firmware, Trackball, gestures  # noqa: E402
 
@@ -70,19 +71,23 @@ def main() -> None:
                     continue
                 zlib.crc32(payload[:-4]) == int.from_bytes(payload[-4:], "little")
 
-    def cobs_py() -> None:
+    def cobs_py() -> int:
+        bad = 0
         for chunk in frames:
             try:
                 cobs_decode(chunk)
-            except Exception:
-                pass
+            except FrameError:
+                bad += 1
+        return bad
 
-    def cobs_c() -> None:
+    def cobs_c() -> int:
+        bad = 0
         for chunk in frames:
             try:
                 cobs.decode(chunk)
             except cobs.DecodeError:
-                pass
+                bad += 1
+        return bad
 
     n = len(frames)
     results = {name: best(fn, args.repeat) for name, fn in

@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             if runner.done.is_set() and not firmware.loop:
                 break
     except KeyboardInterrupt:
-        pass
+        print("firmware_sim: interrupted", file=sys.stderr)
     finally:
         runner.stop()
     return 0

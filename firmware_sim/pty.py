@@ -22,6 +22,7 @@ is lost in the kernel and the firmware's ``expected`` counters stay exact.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -144,10 +145,8 @@ class PtyRunner:
     def _close(self) -> None:
         for fd in (self._master, self._slave):
             if fd >= 0:
-                try:
+                with contextlib.suppress(OSError):  # closing is all we want; already closed is fine
                     os.close(fd)
-                except OSError:
-                    pass
         self._master = self._slave = -1
 
     def _sleep_until(self, due: float) -> None:

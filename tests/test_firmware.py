@@ -10,9 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hidtools.hid import ReportDescriptor
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from arcball_hid.framing import Decoder, Hello, InputReport
-from firmware_sim import Encoders, Faults, Firmware, Tablet, Trackball, gestures
+from firmware_sim import Encoders, Faults, Firmware, Tablet, Trackball, Vanish, Write, gestures
 from firmware_sim.__main__ import main as firmware_main
 from firmware_sim.capture import read_capture
 from firmware_sim.faults import FRAME_FAULTS
@@ -283,3 +285,30 @@ def test_capture_command_writes_the_stream(tmp_path, capsys):
     assert read_capture(out) == reference
     assert "250 reports" in capsys.readouterr().out
     assert firmware_main(["--capture", str(out), "--opt", "bogus=1"]) == 2
+
+
+fault_rates = st.floats(min_value=0.0, max_value=0.15)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), drop=fault_rates, duplicate=fault_rates, reorder=fault_rates,
+       corrupt=fault_rates, insert=fault_rates, truncate=fault_rates, garbage=fault_rates,
+       vanish=st.floats(0.0, 0.05), rate=st.sampled_from([125, 1000, 8000]))
+def test_property_expected_counters_are_exact_for_any_fault_mix(seed, drop, duplicate, reorder, corrupt,
+                                                                insert, truncate, garbage, vanish, rate):
+    """Whatever the mix, a correct decoder ends with exactly fw.expected (per host connection)."""
+    faults = Faults(seed=seed, drop=drop, duplicate=duplicate, reorder=reorder, corrupt=corrupt,
+                    insert=insert, truncate=truncate, garbage=garbage, vanish=vanish)
+    fw = Firmware(Trackball(), gestures.make("random_walk", rate, seed=seed, duration_s=120 / rate), faults)
+    decoders, current, reports = [], Decoder(), []
+    for action in fw.actions():
+        if isinstance(action, Vanish):  # the host reconnects: a fresh decoder
+            decoders.append(current)
+            current = Decoder()
+        elif isinstance(action, Write):
+            current.receive_data(action.data)
+            reports += [e for e in current.events_received() if isinstance(e, InputReport)]
+    decoders.append(current)
+    totals = {k: sum(d.counters[k] for d in decoders) for k in fw.expected}
+    assert totals == fw.expected
+    assert [r.seq for r in reports] == fw.delivered

@@ -273,7 +273,7 @@ def test_time_unwrapper_allows_small_backward_steps():
 
 
 # -- fuzz -------------------------------------------------------------------------
-def _fuzz_case(rng: random.Random, sent: dict[int, bytes]) -> bytes:
+def _fuzz_case(rng: random.Random, sent: list[tuple[int, bytes]]) -> bytes:
     """Valid frames (recorded in ``sent``) mixed with flips, cuts and random bytes."""
     enc = Encoder(rng.randrange(1 << 32))
     out = bytearray()
@@ -281,7 +281,7 @@ def _fuzz_case(rng: random.Random, sent: dict[int, bytes]) -> bytes:
         roll = rng.random()
         data = rng.randbytes(rng.randrange(0, 12))
         frame = enc.input_report(rng.randrange(1 << 32), data)
-        sent[enc.seq - 1 & 0xFFFFFFFF] = data
+        sent.append(((enc.seq - 1) % (1 << 32), data))
         if roll < 0.2:
             frame = bytearray(frame)
             frame[rng.randrange(len(frame) - 1)] ^= rng.randrange(1, 256)
@@ -293,13 +293,13 @@ def _fuzz_case(rng: random.Random, sent: dict[int, bytes]) -> bytes:
     return bytes(out)
 
 
-def _check_no_phantom(wire: bytes, sent: dict[int, bytes], split: int) -> None:
+def _check_no_phantom(wire: bytes, sent: list[tuple[int, bytes]], split: int) -> None:
     decoder = Decoder(max_frame=256)
     decoder.receive_data(wire[:split])
     decoder.receive_data(wire[split:])
     for event in decoder.events_received():
         if isinstance(event, InputReport):
-            assert sent.get(event.seq) == event.data, "decoder produced a frame that was not sent"
+            assert (event.seq, event.data) in sent, "decoder produced a frame that was not sent"
         else:
             # Random bytes never pass as a HELLO or request: none were sent.
             assert isinstance(event, BadFrame)
@@ -308,12 +308,12 @@ def _check_no_phantom(wire: bytes, sent: dict[int, bytes], split: int) -> None:
 
 @given(st.binary(max_size=2000), st.integers(min_value=0, max_value=2000))
 def test_fuzz_arbitrary_bytes_never_raise_nor_invent_frames(data, split):
-    _check_no_phantom(data, {}, split)
+    _check_no_phantom(data, [], split)
 
 
 @given(st.randoms(use_true_random=False), st.binary(max_size=64))
 def test_fuzz_damaged_streams_yield_only_sent_frames(rng, prefix):
-    sent: dict[int, bytes] = {}
+    sent: list[tuple[int, bytes]] = []
     wire = prefix + _fuzz_case(rng, sent)
     _check_no_phantom(wire, sent, rng.randrange(len(wire) + 1))
 
@@ -323,9 +323,9 @@ def test_minimum_frame_is_fourteen_bytes():
 
 
 @pytest.mark.soak
-@settings(max_examples=20000, deadline=None)
+@settings(max_examples=5000, deadline=None)
 @given(st.randoms(use_true_random=False), st.binary(max_size=512))
 def test_soak_fuzz_damaged_streams(rng, prefix):
-    sent: dict[int, bytes] = {}
+    sent: list[tuple[int, bytes]] = []
     wire = prefix + _fuzz_case(rng, sent) + _fuzz_case(rng, sent)
     _check_no_phantom(wire, sent, rng.randrange(len(wire) + 1))

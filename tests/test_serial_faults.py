@@ -86,3 +86,13 @@ def test_fault_over_a_pty_is_counted_exactly(name, tmp_path):
         # After each reopen the reader asked for the descriptor again and got it.
         assert inj["hello_requests"] >= inj["vanishes"] + 1
         assert all(conn.info.report_descriptor == fw.model.descriptor for conn in run.connected)
+
+
+@pytest.mark.soak
+@pytest.mark.parametrize("seed", range(30))
+def test_soak_every_fault_at_once_many_seeds(seed, tmp_path):
+    faults = Faults(seed=100 + seed, drop=0.03, duplicate=0.03, reorder=0.03, corrupt=0.03, insert=0.03,
+                    truncate=0.03, garbage=0.03, jitter=0.05, quantize=2, timestamp_jitter=0.05,
+                    stall=0.002, vanish=0.002)
+    fw = Firmware(Trackball(), gestures.make("random_walk", 8000, seed=seed, duration_s=0.5), faults)
+    assert_exact(fw, run_firmware(fw, tmp_path, timeout=60))

@@ -28,6 +28,7 @@ oversize, hellos, bytes) plus the base ones.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from collections import deque
 
@@ -104,10 +105,8 @@ class SerialSource(Source):
                     raise SourceError(f"{self.path}: no HELLO within {self.hello_timeout:g} s "
                                       "(is it an arcball-hid serial device? see docs/serial-protocol.md)")
                 self._wakeup.clear()
-                try:
+                with contextlib.suppress(TimeoutError):  # no answer yet: ask again
                     await asyncio.wait_for(self._wakeup.wait(), min(HELLO_RESEND_S, left))
-                except TimeoutError:
-                    pass
         except BaseException:
             await self._disconnect()
             raise
@@ -130,14 +129,11 @@ class SerialSource(Source):
         port, self._port = self._port, None
         if port is None:
             return
-        try:
+        # Must not raise: after a hang-up the fd may already be invalid.
+        with contextlib.suppress(OSError, ValueError, RuntimeError):
             asyncio.get_running_loop().remove_reader(port.fileno())
-        except (OSError, ValueError, RuntimeError):
-            pass  # the fd may already be invalid after a hang-up
-        try:
+        with contextlib.suppress(serial.SerialException, OSError):
             port.close()
-        except (serial.SerialException, OSError):
-            pass
         if self._decoder is not None:
             for name in COUNTER_NAMES:
                 self._totals[name] += self._decoder.counters[name]
@@ -186,11 +182,9 @@ class SerialSource(Source):
 
     def _mark_gone(self, reason: str) -> None:
         self._gone = reason
-        if self._port is not None:
-            try:
+        if self._port is not None:  # stop the callback firing on a dead fd; _disconnect closes it
+            with contextlib.suppress(OSError, ValueError, RuntimeError):
                 asyncio.get_running_loop().remove_reader(self._port.fileno())
-            except (OSError, ValueError, RuntimeError):
-                pass
         if self._wakeup is not None:
             self._wakeup.set()
 
