@@ -200,7 +200,7 @@ class ClientSession(asyncio.Protocol):
         now = time.monotonic_ns()
         for name in chosen:
             o = server.controller.orientation(name)
-            line = wire.encode(wire.OrientationMessage.from_orientation(o, server.seq.get(name, 0)).to_json())
+            line = wire.encode_orientation(o, server.seq.get(name, 0))
             self.conn.send_raw(line)
             if self.min_interval_ns:
                 self.next_ok_ns[name] = now + self.min_interval_ns
@@ -399,7 +399,7 @@ class Server:
         seq = self.seq.get(device, 0) + 1
         self.seq[device] = seq
         self.counters["published"] += 1
-        line = wire.encode(wire.OrientationMessage.from_orientation(orientation, seq).to_json())
+        line = wire.encode_orientation(orientation, seq)
         now = self._clock_ns()
         queued = False
         for session in self.sessions:

@@ -391,6 +391,36 @@ class OrientationMessage:
         )
 
 
+_NAME_CACHE: dict[str, str] = {}
+
+
+def _json_name(name: str) -> str:
+    quoted = _NAME_CACHE.get(name)
+    if quoted is None:
+        quoted = _NAME_CACHE[name] = json.dumps(name)
+    return quoted
+
+
+def _floats(values: Any) -> str:
+    # repr of a finite float is its shortest round-trip form, exactly what json.dumps writes.
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError("NaN or infinity in an orientation")
+    return ",".join([repr(v) for v in values])
+
+
+def encode_orientation(o: Orientation, seq: int) -> bytes:
+    """The stream line for ``o``: the same bytes as
+    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, in a third of the time
+    (the daemon encodes every orientation once, at up to 8 kHz).  Raises ValueError on NaN/inf."""
+    arc = "null" if o.arc is None else f"[[{_floats(o.arc[0])}],[{_floats(o.arc[1])}]]"
+    axis = "null" if o.axis is None else f"[{_floats(o.axis)}]"
+    return (
+        f'{{"type":"orientation","device":{_json_name(o.device)},"seq":{int(seq)},"t":{_floats((o.t_us / 1e6,))},'
+        f'"q":[{_floats(o.q)}],"dragging":{"true" if o.dragging else "false"},"arc":{arc},"axis":{axis}}}\n'
+    ).encode("utf-8")
+
+
 @dataclass(frozen=True, slots=True)
 class StatusMessage:
     """Reply to ``status``: ``body`` holds devices, subscribers, uptime (see docs/protocol.md)."""

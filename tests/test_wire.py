@@ -205,3 +205,29 @@ def test_module_does_not_import_asyncio():
     names = {a.name for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)) for a in n.names}
     modules = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert "asyncio" not in names and "asyncio" not in modules
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+point = st.tuples(finite, finite, finite)
+
+
+@given(
+    st.text(max_size=12),
+    st.integers(0, 2**40),
+    st.integers(-(2**53), 2**53),
+    st.tuples(finite, finite, finite, finite),
+    st.booleans(),
+    st.none() | st.tuples(point, point),
+    st.none() | point,
+)
+def test_fast_orientation_encoder_matches_the_generic_one(device, seq, t_us, q, dragging, arc, axis):
+    o = Orientation(t_us=t_us, device=device, q=q, dragging=dragging, arc=arc, axis=axis)
+    assert wire.encode_orientation(o, seq) == wire.encode(wire.OrientationMessage.from_orientation(o, seq).to_json())
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_fast_orientation_encoder_refuses_nan(bad):
+    with pytest.raises(ValueError):
+        wire.encode_orientation(Orientation(t_us=0, device="d", q=(bad, 0.0, 0.0, 1.0)), 1)
+    with pytest.raises(ValueError):
+        wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0), axis=(bad, 0.0, 0.0)), 1)
