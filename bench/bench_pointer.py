@@ -290,8 +290,9 @@ def flick() -> list[str]:
 
 def closed_loops(all_profiles: dict) -> list[str]:
     """Closed gestures: the end orientation vs the start (identity), clean and under losses."""
-    out = ["| firmware | profile | worst |q_end vs start| (deg) | one count at the rim is (deg) |", "|---|---|---|---|"]
-    one_count = math.degrees(2 * math.acos(min(1.0, math.sqrt(1 - (1 / CPR) ** 2))))  # generous: rim slope
+    out = ["| firmware | profile | worst angle end vs start (deg), 4 closed gestures | one count at the center turns (deg) |",
+           "|---|---|---|---|"]
+    one_count = math.degrees(2 * math.asin(1 / CPR))
     cases = [(False, "clean", {}), (True, "clean", {}), (True, "drop 10%", dict(drop=0.10)),
              (True, "drop 30%", dict(drop=0.30)), (True, "harsh", all_profiles["harsh"])]
     for absolute, pname, faults in cases:

@@ -232,3 +232,13 @@ def test_config_is_frozen_and_comparable():
     assert Config() == Config()
     with pytest.raises(dataclasses.FrozenInstanceError):
         PointerSettings().cpi = 3
+
+
+def test_docs_example_is_a_valid_config():
+    import tomllib
+
+    text = (ROOT / "docs" / "config.md").read_text()
+    example = text.split("```toml")[1].split("```")[0]
+    cfg = config.config_from_dict(tomllib.loads(example), "docs/config.md")
+    assert [d.name for d in cfg.devices] == ["ball", "knobs"]
+    assert cfg.devices[0].pointer.rotation_deg == 90.0
