@@ -21,7 +21,7 @@ rounding can happen, after all accumulation (so no count is ever lost).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -67,16 +67,16 @@ class SensorFrame:
     invert_x: bool = False
     invert_y: bool = False
     rotation_deg: float = 0.0
+    #: the rotation as a number of quarter turns (0..3), or None when it is not a multiple of 90
+    quarter_turns: int | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (self.counts_per_radius > 0 and math.isfinite(self.counts_per_radius)):
             raise ValueError(f"counts_per_radius must be positive and finite, got {self.counts_per_radius!r}")
-
-    @property
-    def quarter_turns(self) -> int | None:
-        """The rotation as a number of quarter turns (0..3), or None when it is not a multiple of 90."""
+        if not math.isfinite(self.rotation_deg):
+            raise ValueError(f"rotation_deg must be finite, got {self.rotation_deg!r}")
         turns = self.rotation_deg / 90.0
-        return int(turns) % 4 if turns == int(turns) else None
+        object.__setattr__(self, "quarter_turns", int(turns) % 4 if turns == int(turns) else None)
 
     def orient(self, c: Counts) -> Counts:
         """HID-frame counts -> sphere-frame counts (y up, swap, invert; integers stay integers)."""
