@@ -37,6 +37,10 @@ from arcball_hid.errors import ArcballHidError
 from arcball_hid.paths import default_socket_path
 
 
+# The server's lines are trusted more than a client's: a status with many devices may be long.
+CLIENT_MAX_LINE_BYTES = 1 << 20
+
+
 class RequestFailed(ArcballHidError):
     """The daemon answered a request with an error message."""
 
@@ -101,7 +105,7 @@ class Client:
         address: str | Path | None = None,
         *,
         timeout: float | None = 5.0,
-        max_line_bytes: int = wire.DEFAULT_MAX_LINE_BYTES,
+        max_line_bytes: int = CLIENT_MAX_LINE_BYTES,
     ) -> None:
         self.kind, self.address = _parse_address(address)
         self.timeout = timeout
@@ -198,7 +202,7 @@ class AsyncClient:
         address: str | Path | None = None,
         *,
         timeout: float | None = 5.0,
-        max_line_bytes: int = wire.DEFAULT_MAX_LINE_BYTES,
+        max_line_bytes: int = CLIENT_MAX_LINE_BYTES,
     ) -> None:
         self.kind, self.address = _parse_address(address)
         self.timeout = timeout

@@ -178,6 +178,9 @@ class ClientSession(asyncio.Protocol):
             conn.send(wire.Error(wire.UNKNOWN_DEVICE, str(exc), id=getattr(event, "id", None)))
         except ValueError as exc:
             conn.send(wire.Error(wire.BAD_REQUEST, str(exc), id=getattr(event, "id", None)))
+        except Exception as exc:  # a bug behind the controller: answer, log, keep the connection
+            log.exception("command %r failed", event)
+            conn.send(wire.Error(wire.INTERNAL, f"{type(exc).__name__}: {exc}", id=getattr(event, "id", None)))
 
     def _subscribe(self, event: wire.Subscribe) -> None:
         server = self.server

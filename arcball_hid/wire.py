@@ -52,7 +52,7 @@ BAD_REQUEST = "bad_request"
 UNKNOWN_CMD = "unknown_cmd"
 UNKNOWN_DEVICE = "unknown_device"
 LINE_TOO_LONG = "line_too_long"
-NOT_CONNECTED = "not_connected"
+INTERNAL = "internal"
 
 
 def _reject_constant(name: str) -> float:

@@ -360,3 +360,24 @@ def test_socket_group_and_mode(tmp_path):
         await server.close()
 
     run(body())
+
+
+def test_controller_failure_is_an_internal_error_reply_not_a_dropped_connection(tmp_path):
+    class Broken(TableController):
+        def reset(self, device):
+            raise RuntimeError("boom")
+
+    async def body():
+        server = Server(Broken())
+        await server.listen_unix(sock_path(tmp_path))
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "reset", "id": 1})
+        err = await c.recv()
+        assert err["error"] == "internal" and "boom" in err["message"] and err["id"] == 1
+        await c.send({"cmd": "ping", "id": 2})
+        assert (await c.recv())["id"] == 2
+        await c.close()
+        await server.close()
+
+    run(body())
