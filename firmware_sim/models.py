@@ -22,7 +22,8 @@ Models:
   CPI exactly: logical range k*cpi over physical range k inches.
 * ``Encoders(count=1..3, counts_per_rev=96, absolute=False)``: a knob box,
   one Dial per encoder (8-bit deltas or 16-bit wrapping counters) and one push
-  button per encoder.
+  button per encoder.  The physical range, in centidegrees, states the counts
+  per revolution (rounded to 0.01 degree).
 * ``Tablet(width_mm=216, height_mm=135)``: an absolute pointer, X/Y 0..32767
   over the physical size in millimetres, three buttons.  Gesture counts are
   offsets from the centre of the surface, clamped at its edges.
@@ -71,17 +72,44 @@ def _buttons(count: int) -> list[int]:
     return rdesc
 
 
-def _wrapping_counters(usages: list[int]) -> list[int]:
+def _rotation(logical_min: int, logical_max: int, counts_per_rev: int) -> list[int]:
+    """Physical range in centidegrees so the descriptor states counts per revolution (HID 1.11 6.2.2.7)."""
+    def centidegrees(counts: int) -> int:
+        return round(counts * 36000 / counts_per_rev)
+
+    return [
+        0x37, *struct.pack("<i", centidegrees(logical_min)),  # .Physical Minimum (logical_min in 0.01 deg)
+        0x47, *struct.pack("<i", centidegrees(logical_max)),  # .Physical Maximum (logical_max in 0.01 deg)
+        0x65, 0x14,  # .Unit (English Rotation: degrees)
+        0x55, 0x0E,  # .Unit Exponent (-2): centidegrees
+    ]
+
+
+_RESET_PHYSICAL = [
+    0x35, 0x00,  # .Physical Minimum (0): reset the globals for what follows
+    0x45, 0x00,  # .Physical Maximum (0)
+    0x65, 0x00,  # .Unit (None)
+    0x55, 0x00,  # .Unit Exponent (0)
+]
+
+
+def _wrapping_counters(usages: list[int], counts_per_rev: int | None = None) -> list[int]:
     rdesc = [0x05, 0x01]  # .Usage Page (Generic Desktop)
     for usage in usages:
         rdesc += [0x09, usage]  # .Usage (X 0x30 / Y 0x31 / Dial 0x37)
     rdesc += [
         0x15, 0x00,  # .Logical Minimum (0)
         0x27, 0xFF, 0xFF, 0x00, 0x00,  # .Logical Maximum (65535): 4-byte item, 65535 is not an int16
+    ]
+    if counts_per_rev:
+        rdesc += _rotation(0, 65535, counts_per_rev)
+    rdesc += [
         0x75, 0x10,  # .Report Size (16)
         0x95, len(usages),  # .Report Count (channels)
         0x81, 0x0A,  # .Input (Data,Var,Abs,Wrap): counter rolls over 65535 -> 0
     ]
+    if counts_per_rev:
+        rdesc += _RESET_PHYSICAL
     return rdesc
 
 
@@ -221,17 +249,21 @@ class Encoders(DeviceModel):
         rdesc = _collection_start(0x08, self.report_id)
         rdesc += _buttons(self.count)
         if self.absolute:
-            rdesc += _wrapping_counters([0x37] * self.count)  # Dial per encoder
+            rdesc += _wrapping_counters([0x37] * self.count, self.counts_per_rev)  # Dial per encoder
         else:
             rdesc += [0x05, 0x01]  # .Usage Page (Generic Desktop)
             rdesc += [0x09, 0x37] * self.count  # .Usage (Dial), one per encoder
             rdesc += [
                 0x15, 0x81,  # .Logical Minimum (-127)
                 0x25, 0x7F,  # .Logical Maximum (127)
+            ]
+            rdesc += _rotation(-127, 127, self.counts_per_rev)
+            rdesc += [
                 0x75, 0x08,  # .Report Size (8)
                 0x95, self.count,  # .Report Count (encoders)
                 0x81, 0x06,  # .Input (Data,Var,Rel)
             ]
+            rdesc += _RESET_PHYSICAL
         rdesc += [0xC0]  # End Collection
         return rdesc
 

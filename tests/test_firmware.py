@@ -75,6 +75,18 @@ def test_trackball_descriptor_states_its_cpi():
         assert (x.logical_max - x.logical_min) / (x.physical_max - x.physical_min) == cpi
 
 
+@pytest.mark.parametrize("model", [Encoders(2), Encoders(1, counts_per_rev=24), Encoders(3, absolute=True)],
+                         ids=repr)
+def test_encoder_descriptor_states_counts_per_revolution(model):
+    rdesc = ReportDescriptor.from_bytes(model.descriptor)
+    size = len(model.pack((0,) * model.channels, 0))
+    dial = next(f for f in rdesc.get(0, size).fields if f.usage_name == "Dial")
+    degrees = (dial.physical_max - dial.physical_min) / 100  # Unit Exponent -2
+    counts = dial.logical_max - dial.logical_min
+    assert counts / degrees * 360 == pytest.approx(model.counts_per_rev, rel=1e-5)
+    assert (dial.unit, dial.unit_exp) == (0x14, -2)  # English Rotation (degrees), 10^-2
+
+
 def test_absolute_counters_carry_the_wrap_flag():
     for model in (Trackball(absolute=True), Encoders(3, absolute=True)):
         # Input (Data,Var,Abs,Wrap) = 0x81 0x0A, HID 1.11 section 6.2.2.5
