@@ -20,7 +20,7 @@ import sys
 import pytest
 
 from _daemon_helpers import ROOT, DaemonProcess, poll, short_dir
-from arcball_hid.client import Client, RequestFailed
+from arcball_hid.client import RequestFailed
 from firmware_sim import Firmware, Trackball, gestures
 from firmware_sim.pty import PtyRunner
 
