@@ -101,7 +101,8 @@ class _Accountant:
         self.delivered: list[int] = []
         self._segment_start: int | None = None
         self._highest = 0  # offset from segment start of the highest seq seen
-        self._seen: set[int] = set()
+        self._seen: set[int] = set()  # offsets seen, only the recent ones (see _remember)
+        self._seen_count = 0
 
     def new_segment(self) -> None:
         """The host reconnected: a fresh decoder, fresh sequence tracking."""
@@ -110,8 +111,8 @@ class _Accountant:
 
     def _close_segment(self) -> None:
         if self._segment_start is not None:
-            self.expected["lost"] += self._highest + 1 - len(self._seen)
-        self._segment_start, self._highest, self._seen = None, 0, set()
+            self.expected["lost"] += self._highest + 1 - self._seen_count
+        self._segment_start, self._highest, self._seen, self._seen_count = None, 0, set(), 0
 
     def dirty(self, data: bytes) -> None:
         self.expected["bytes"] += len(data)
@@ -141,17 +142,26 @@ class _Accountant:
         if offset < self._highest:
             self.expected["reordered"] += 1
         self._highest = max(self._highest, offset)
-        self._seen.add(offset)
+        self._remember(offset)
         self.expected["frames_ok"] += 1
         if is_hello:
             self.expected["hellos"] += 1
         elif self.record:
             self.delivered.append(seq)
 
+    def _remember(self, offset: int) -> None:
+        # Faults reorder and duplicate only adjacent frames, so old numbers are never seen again:
+        # keep the set small for a firmware that loops for hours.
+        self._seen.add(offset)
+        self._seen_count += 1
+        if len(self._seen) > 4096:
+            horizon = self._highest - 1024
+            self._seen = {o for o in self._seen if o >= horizon}
+
     def final(self) -> dict[str, int]:
         result = dict(self.expected)
         if self._segment_start is not None:
-            result["lost"] += self._highest + 1 - len(self._seen)
+            result["lost"] += self._highest + 1 - self._seen_count
         return result
 
 

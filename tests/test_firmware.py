@@ -324,3 +324,13 @@ def test_property_expected_counters_are_exact_for_any_fault_mix(seed, drop, dupl
     totals = {k: sum(d.counters[k] for d in decoders) for k in fw.expected}
     assert totals == fw.expected
     assert [r.seq for r in reports] == fw.delivered
+
+
+def test_a_looping_firmware_keeps_memory_flat():
+    fw = Firmware(Trackball(), gestures.make("circle", 8000, radius=50), Faults(seed=1, drop=0.05),
+                  loop=True, record=False)
+    actions = fw.actions()
+    for _ in range(20000):
+        next(actions)
+    assert len(fw._acc._seen) <= 4096 and not fw.truth.seq and not fw.delivered
+    assert fw.expected["lost"] == fw.injected["dropped"] > 0
