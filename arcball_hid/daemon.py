@@ -29,6 +29,7 @@ Rules:
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import logging
 import os
@@ -43,7 +44,9 @@ from typing import Any
 from arcball_hid import __version__, systemd
 from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
 from arcball_hid.errors import ArcballHidError, ConfigError, DescriptorError, SourceError
+from arcball_hid.hidspec.decode import PointerDecoder
 from arcball_hid.paths import default_config_path, default_socket_path, default_state_path
+from arcball_hid.pipeline import Pipeline
 from arcball_hid.reports import Orientation, RawReport
 from arcball_hid.server import Server
 from arcball_hid.sources import open_source
@@ -195,9 +198,6 @@ class DeviceRunner:
 
     # -- events -----------------------------------------------------------------
     def _on_connected(self, event: Connected) -> None:
-        from arcball_hid.hidspec.decode import PointerDecoder
-        from arcball_hid.pipeline import Pipeline
-
         self.info = event.info
         try:
             self.decoder = PointerDecoder(event.info.report_descriptor)
@@ -432,6 +432,12 @@ class Daemon:
             self._add_device(dev)
         self._state_task = asyncio.get_running_loop().create_task(self._state_loop(), name="state")
         self._install_signals()
+        # Everything allocated so far (modules, numpy, config) lives as long as the daemon:
+        # move it out of the collector's sight, so a full collection scans only what the
+        # stream allocates and takes microseconds, not the milliseconds that show up as
+        # latency spikes at 1 kHz.
+        gc.collect()
+        gc.freeze()
         log.info(
             "started version=%s pid=%d socket=%s devices=%s",
             __version__, os.getpid(), ",".join(self.server.addresses), ",".join(self.devices),
