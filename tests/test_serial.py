@@ -154,3 +154,33 @@ def test_a_new_descriptor_mid_stream_reconnects(tmp_path):
     assert "new descriptor" in run.disconnected[0].reason
     assert [r.data for r in run.reports] == [old.pack((1, 2), 0)]
     assert isinstance(run.events[0], Connected) and isinstance(run.events[1], RawReport)
+
+
+def test_close_from_another_task_ends_the_event_stream(tmp_path):
+    """The daemon closes a source while its reader task waits for data: the iterator must end."""
+    from firmware_sim.pty import PtyRunner
+
+    fw = Firmware(Trackball(), gestures.make("rest", 125, duration_s=0.1))
+    runner = PtyRunner(fw, link=str(tmp_path / "ttyACM0"), realtime=False)
+    runner.start()
+
+    async def main():
+        source = SerialSource(f"serial:{runner.path}")
+        events = []
+
+        async def consume():
+            async for event in source.events():
+                events.append(event)
+
+        task = asyncio.create_task(consume())
+        while not runner.done.is_set() or len([e for e in events if isinstance(e, RawReport)]) < 12:
+            await asyncio.sleep(0.01)
+        await source.close()  # the consumer is now parked in _read: nothing more will come
+        await asyncio.wait_for(task, 2)
+        return events
+
+    try:
+        events = asyncio.run(main())
+    finally:
+        runner.stop()
+    assert events[-1].reason == "closed"

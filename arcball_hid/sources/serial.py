@@ -99,6 +99,8 @@ class SerialSource(Source):
             while self._hello is None:
                 if self._gone is not None:
                     raise SourceGone(self._gone)
+                if self._closed:
+                    raise SourceError(f"{self.path}: closed while waiting for HELLO")
                 self._send_request()
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -129,6 +131,11 @@ class SerialSource(Source):
         port, self._port = self._port, None
         if port is None:
             return
+        # A _read still waiting (close() from another task) must wake up and end, not hang.
+        if self._gone is None:
+            self._gone = "closed"
+        if self._wakeup is not None:
+            self._wakeup.set()
         # Must not raise: after a hang-up the fd may already be invalid.
         with contextlib.suppress(OSError, ValueError, RuntimeError):
             asyncio.get_running_loop().remove_reader(port.fileno())
