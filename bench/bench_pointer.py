@@ -205,7 +205,7 @@ def accuracy(rates: list[int], all_profiles: dict, quick: bool) -> list[str]:
                 lines.append(f"| {rate} Hz | {fwname} | {pname} | {fmt(rms)} | {fmt(mx)} | {fmt(end)} | "
                              f"{counted} / {dropped} ({expected}: {mark}) |")
                 print(lines[-1], flush=True)
-                if not absolute and pname == "drop 1%":
+                if not absolute and pname in ("drop 1%", "moderate"):
                     st = settings(fill_lost=True)
                     rows = [run(g, rate, absolute, faults, pipe_settings=st) for g in GESTURES]
                     rms = math.sqrt(sum(r["rms"] ** 2 for r in rows) / len(rows))
