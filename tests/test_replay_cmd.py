@@ -10,11 +10,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
-from devices import DATA
+from devices import DATA, load_hex
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from arcball_hid.cli import main
-from arcball_hid.commands.replay import CHUNK, replay
+from arcball_hid.commands.replay import CHUNK, Q_DECIMALS, event_lines, q_lines, replay
 from arcball_hid.config import load_config
 from arcball_hid.hidspec.decode import PointerDecoder
 from arcball_hid.hidspec.recording import Recording, RecordingWriter
@@ -67,7 +70,9 @@ def test_replay_q_equals_feeding_the_pipeline_report_by_report(path, capsys):
         pipelines[raw.device].feed(report)
         expected.append((raw.t_us / 1e6, raw.device, list(pipelines[raw.device].orientation.q)))
     got = [(o["t"], o["device"], o["q"]) for o in map(json.loads, lines)]
-    assert got == expected
+    assert [(t, d) for t, d, _ in got] == [(t, d) for t, d, _ in expected]
+    for (_, _, q), (_, _, want) in zip(got, expected):
+        assert max(abs(a - b) for a, b in zip(q, want)) <= 0.5 * 10.0 ** -Q_DECIMALS + 1e-16
     assert len({tuple(q) for _, _, q in got}) > 1  # the recordings do turn the object
 
 
@@ -167,3 +172,28 @@ def test_installed_entry_point_replays(tmp_path):
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0
     assert set(json.loads(result.stdout)) == {"t", "device", "q"}
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10**13), st.lists(st.floats(-1, 1), min_size=4, max_size=4)), min_size=1, max_size=30))
+def test_q_lines_are_json_with_exact_times_and_rounded_q(rows):
+    t_us = np.array([t for t, _ in rows], dtype=np.int64)
+    q = np.array([q for _, q in rows])
+    lines = q_lines(t_us, 3, q).splitlines()
+    assert len(lines) == len(rows)
+    for line, (t, want) in zip(lines, rows):
+        obj = json.loads(line)
+        assert obj["device"] == 3 and round(obj["t"] * 1e6) == t
+        assert all(abs(a - b) <= 0.5e-12 + 1e-15 for a, b in zip(obj["q"], want))
+
+
+def test_event_lines_match_the_decoded_reports():
+    decoder = PointerDecoder(load_hex(DATA / "descriptors" / "3dconnexion-spacemouse-compact.hex")[0])
+    data = [b"\x03\x03\x00", b"\x01\x10\x00\xf0\xff\x85\xfe", b"\x02\x01\x00\x02\x00\xff\xff", b"\x77"]
+    columns = decoder.decode_batch(data)
+    lines = event_lines(columns, np.array([0, 1_000_000, 2_000_001, 3]), 0, decoder).splitlines()
+    assert [json.loads(line) for line in lines] == [
+        {"t": 0.0, "device": 0, "buttons": [1, 2], "dx": 0, "dy": 0, "dials": [0, 0, 0, 0]},
+        {"t": 1.0, "device": 0, "buttons": [1, 2], "dx": 16, "dy": -16, "dials": [-379, 0, 0, 0]},
+        {"t": 2.000001, "device": 0, "buttons": [1, 2], "dx": 0, "dy": 0, "dials": [0, 1, 2, -1]},
+    ]

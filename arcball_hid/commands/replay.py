@@ -33,7 +33,7 @@ from typing import TextIO
 import numpy as np
 
 from arcball_hid.errors import ArcballHidError
-from arcball_hid.hidspec.decode import PointerDecoder
+from arcball_hid.hidspec.decode import PointerDecoder, buttons_from_mask
 from arcball_hid.hidspec.recording import PackedReports, Recording
 from arcball_hid.reports import DeviceInfo
 
@@ -103,36 +103,91 @@ class _Progress:
             self.stream.write("\n")
 
 
-def _event_lines(columns: dict[str, np.ndarray], t_us: np.ndarray, device: int, decoder: PointerDecoder) -> list[str]:
-    valid = columns["valid"]
-    rows = np.flatnonzero(valid)
-    t = (t_us[rows] / 1e6).tolist()
-    masks = columns["buttons"][rows].tolist()
-    names = [n for n in ("dx", "dy", "wheel", "hwheel", "x", "y") if n in decoder.axes]
-    dials = [n for n in decoder.axes if n.startswith("dial")]
-    cols = [columns[n][rows].tolist() for n in names]
-    dial_cols = [columns[n][rows].tolist() for n in dials]
-    cache: dict[int, str] = {}
-    lines = []
-    for i, mask in enumerate(masks):
-        buttons = cache.get(mask)
-        if buttons is None:
-            buttons = cache[mask] = "[" + ",".join(str(b + 1) for b in range(int(mask).bit_length()) if mask >> b & 1) + "]"
-        parts = [f'{{"t":{t[i]},"device":{device},"buttons":{buttons}']
-        for name, col in zip(names, cols):
-            parts.append(f',"{name}":{col[i]}')
-        if dials:
-            parts.append(',"dials":[' + ",".join(str(c[i]) for c in dial_cols) + "]")
-        parts.append("}")
-        lines.append("".join(parts))
-    return lines
+# -- JSON lines, built as byte matrices with numpy ----------------------------------------
+# Formatting floats one by one (repr) costs more than decoding and the pipeline
+# together, so each chunk of lines is built as a uint8 matrix: fixed-width columns
+# of ASCII digits, with NUL bytes where a number is shorter, then the NULs are
+# dropped.  Times are exact (integer microseconds -> "s.uuuuuu"); q components
+# are written with Q_DECIMALS fixed decimals (error at most 5e-13).
+
+Q_DECIMALS = 12
 
 
-def _q_lines(q: np.ndarray, t_us: np.ndarray, valid: np.ndarray, device: int) -> list[str]:
-    rows = np.flatnonzero(valid)
-    t = (t_us[rows] / 1e6).tolist()
-    qs = q[rows].tolist()
-    return [f'{{"t":{ti},"device":{device},"q":[{w},{x},{y},{z}]}}' for ti, (w, x, y, z) in zip(t, qs)]
+def _literal(text: str, n: int) -> np.ndarray:
+    return np.broadcast_to(np.frombuffer(text.encode(), dtype=np.uint8), (n, len(text)))
+
+
+def _digits(values: np.ndarray, width: int, leading_zeros: bool) -> np.ndarray:
+    """(N, width) ASCII digits of non-negative ints; without leading_zeros they become NUL (units digit kept)."""
+    pow10 = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
+    column = np.asarray(values, dtype=np.int64)[:, None]
+    out = (column // pow10 % 10 + 48).astype(np.uint8)
+    if not leading_zeros:
+        out[(column < pow10) & (pow10 > 1)] = 0
+    return out
+
+
+def _int_blocks(values: np.ndarray) -> list[np.ndarray]:
+    values = np.asarray(values, dtype=np.int64)
+    mag = np.abs(values)
+    width = len(str(int(mag.max()))) if len(mag) else 1
+    sign = np.where(values < 0, ord("-"), 0).astype(np.uint8)[:, None]
+    return [sign, _digits(mag, width, False)]
+
+
+def _time_blocks(t_us: np.ndarray) -> list[np.ndarray]:
+    t_us = np.asarray(t_us, dtype=np.int64)
+    seconds = t_us // 1_000_000
+    width = len(str(int(seconds.max()))) if len(seconds) else 1
+    return [_digits(seconds, width, False), _literal(".", len(t_us)), _digits(t_us % 1_000_000, 6, True)]
+
+
+def _join(blocks: list[np.ndarray]) -> str:
+    flat = np.concatenate(blocks, axis=1).ravel()
+    return flat[flat != 0].tobytes().decode("ascii")
+
+
+def q_lines(t_us: np.ndarray, device: int, q: np.ndarray) -> str:
+    """``{"t":1.234567,"device":0,"q":[w,x,y,z]}`` lines (newline-terminated) for rows of (t_us, q)."""
+    n = len(t_us)
+    if not n:
+        return ""
+    scaled = np.rint(np.asarray(q, dtype=np.float64) * 10.0 ** Q_DECIMALS).astype(np.int64)
+    mag = np.abs(scaled)
+    sign = np.where(scaled < 0, ord("-"), 0).astype(np.uint8)
+    whole = (mag // 10 ** Q_DECIMALS + 48).astype(np.uint8)  # unit quaternion: 0 or 1
+    fraction = _digits((mag % 10 ** Q_DECIMALS).ravel(), Q_DECIMALS, True).reshape(n, 4, Q_DECIMALS)
+    blocks = [_literal('{"t":', n), *_time_blocks(t_us), _literal(f',"device":{device},"q":[', n)]
+    for k in range(4):
+        blocks += [_literal(",", n)] if k else []
+        blocks += [sign[:, k:k + 1], whole[:, k:k + 1], _literal(".", n), fraction[:, k]]
+    blocks.append(_literal("]}\n", n))
+    return _join(blocks)
+
+
+def event_lines(columns: dict[str, np.ndarray], t_us: np.ndarray, device: int, decoder: PointerDecoder) -> str:
+    """The ``--events`` lines for the valid rows of ``decode_packed`` columns."""
+    rows = np.flatnonzero(columns["valid"])
+    n = len(rows)
+    if not n:
+        return ""
+    masks = columns["buttons"][rows]
+    unique, inverse = np.unique(masks, return_inverse=True)
+    texts = ["[" + ",".join(str(b) for b in buttons_from_mask(int(m))) + "]" for m in unique.tolist()]
+    width = max(len(t) for t in texts)
+    table = np.zeros((len(texts), width), dtype=np.uint8)
+    for i, text in enumerate(texts):
+        table[i, :len(text)] = np.frombuffer(text.encode(), dtype=np.uint8)
+    blocks = [_literal('{"t":', n), *_time_blocks(t_us[rows]), _literal(f',"device":{device},"buttons":', n),
+              table[inverse.ravel()]]
+    for name in ("dx", "dy", "wheel", "hwheel", "x", "y"):
+        if name in decoder.axes:
+            blocks += [_literal(f',"{name}":', n), *_int_blocks(columns[name][rows])]
+    dials = [name for name in decoder.axes if name.startswith("dial")]
+    for i, name in enumerate(dials):
+        blocks += [_literal(',"dials":[' if i == 0 else ",", n), *_int_blocks(columns[name][rows])]
+    blocks.append(_literal("]}\n" if dials else "}\n", n))
+    return _join(blocks)
 
 
 def replay(path: Path, out: TextIO, err: TextIO, *, config_path: str | None = None, final: bool = False,
@@ -176,33 +231,33 @@ def replay(path: Path, out: TextIO, err: TextIO, *, config_path: str | None = No
     for start in range(0, len(packed), CHUNK):
         chunk = PackedReports(packed.t_us[start:start + CHUNK], packed.device[start:start + CHUNK], packed.flat,
                               packed.starts[start:start + CHUNK], packed.lengths[start:start + CHUNK])
-        per_device: list[tuple[np.ndarray, list[str]]] = []
+        per_device: list[tuple[np.ndarray, str]] = []
         for index in indexes:
             part = chunk.select(chunk.device == index) if multi else chunk
             if not len(part):
                 continue
             columns = decoders[index].decode_packed(part.flat, part.starts, part.lengths)
+            valid = columns["valid"]
             if events:
-                lines = _event_lines(columns, part.t_us, index, decoders[index])
+                text = event_lines(columns, part.t_us, index, decoders[index])
             else:
                 q = pipelines[index].feed_batch(columns, part.t_us)
-                lines = _q_lines(q, part.t_us, columns["valid"], index)
+                rows = np.flatnonzero(valid)
+                text = q_lines(part.t_us[rows][-1:] if final else part.t_us[rows], index, q[rows][-1:] if final else q[rows])
             if final:
-                if lines:
-                    last[index] = lines[-1]
+                if text:
+                    last[index] = text.splitlines()[-1]
                 continue
-            rows = np.flatnonzero(columns["valid"])
+            rows = np.flatnonzero(valid)
             positions = np.flatnonzero(chunk.device == index)[rows] if multi else rows
-            per_device.append((positions, lines))
-        if not final:
+            per_device.append((positions, text))
+        if not final and per_device:
             if len(per_device) == 1:
-                text = "\n".join(per_device[0][1])
+                out.write(per_device[0][1])
             else:
                 order = np.argsort(np.concatenate([p for p, _ in per_device]), kind="stable")
-                merged = [line for _, lines in per_device for line in lines]
-                text = "\n".join(merged[i] for i in order.tolist())
-            if text:
-                out.write(text + "\n")
+                merged = [line for _, text in per_device for line in text.splitlines()]
+                out.write("".join(merged[i] + "\n" for i in order.tolist()))
         bar.advance(len(chunk))
     bar.close()
     if final:

@@ -234,7 +234,9 @@ class _Reader:
         nbytes = (length - hex0 + 1) // 3
         if dot < 0 or (length - hex0 + 1) % 3 or not np.array_equal(spaces[2:], np.arange(hex0 - 1, length, 3)):
             return None
-        ok = ((mat == 32) == (template == 32)).all(axis=1) & (mat[:, dot] == 46)
+        # Spaces and the dot where the first line has them; every other byte is checked
+        # as a digit or a hex digit below (a space there fails those checks).
+        ok = (mat[:, spaces] == 32).all(axis=1) & (mat[:, dot] == 46)
 
         def number(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
             digits = mat[:, a:b].astype(np.int64) - 48
