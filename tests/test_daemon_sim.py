@@ -24,7 +24,7 @@ def test_no_device_means_sim_and_show_prints_the_stream(workdir):
                XDG_CONFIG_HOME=str(workdir / "cfg"), PYTHONPATH=str(ROOT))
     env.pop("ARCBALL_HID_SOCKET", None)
     proc = subprocess.run(
-        [sys.executable, "-m", "arcball_hid", "run", "--show", "--show-rate", "50", "--duration", "2.5"],
+        [sys.executable, "-m", "arcball_hid", "run", "--show", "--show-rate", "50", "--duration", "1.5"],
         capture_output=True, text=True, timeout=60, env=env, cwd=str(ROOT),
     )
     assert proc.returncode == 0, proc.stderr
