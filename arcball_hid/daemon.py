@@ -132,6 +132,7 @@ class DeviceRunner:
         self._last_t_us = 0
         self._last_host_ns = time.monotonic_ns()
         self._lost_seen = 0
+        self._stopping = False
 
     # -- lifecycle --------------------------------------------------------------
     def start(self) -> None:
@@ -139,6 +140,7 @@ class DeviceRunner:
 
     async def stop(self) -> None:
         """Stop the device's tasks and release the device.  Never raises, always returns."""
+        self._stopping = True
         if self.source is not None:
             # First mark the source closed, so its events() loop ends by itself even if a
             # cancellation is lost (Python 3.11's wait_for can swallow one that races a wakeup).
@@ -221,7 +223,9 @@ class DeviceRunner:
         was = self.state
         self.state, self.reason = "disconnected", event.reason
         self.pipeline = None
-        if was != "disconnected":
+        if self._stopping:
+            log.info("device=%s closed", self.name)
+        elif was != "disconnected":
             log.warning("device=%s disconnected reason=%r", self.name, event.reason)
 
     def _on_report(self, raw: RawReport) -> None:
