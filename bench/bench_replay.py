@@ -59,7 +59,8 @@ def generate(path: Path, descriptor: bytes, n: int, seed: int = 1) -> None:
     rows[:, 2:4] = dx.view(np.uint8).reshape(n, 2)
     rows[:, 4:6] = dy.view(np.uint8).reshape(n, 2)
     rows[:, 6] = wheel.view(np.uint8)
-    t = np.cumsum(rng.choice([1000, 1000, 1001, 999], n)) - 1000
+    t = np.cumsum(rng.choice([1000, 1000, 1001, 999], n))
+    t -= t[0]  # the first event is at 000000.000000, as the recorders write it
     info = DeviceInfo(name="ELECOM HUGE TrackBall", report_descriptor=descriptor, vendor_id=0x056E, product_id=0x010C)
     with path.open("w") as f:
         RecordingWriter(f, [info])

@@ -197,3 +197,21 @@ def test_event_lines_match_the_decoded_reports():
         {"t": 1.0, "device": 0, "buttons": [1, 2], "dx": 16, "dy": -16, "dials": [-379, 0, 0, 0]},
         {"t": 2.000001, "device": 0, "buttons": [1, 2], "dx": 0, "dy": 0, "dials": [0, 1, 2, -1]},
     ]
+
+
+@pytest.mark.parametrize("descriptor", sorted((DATA / "descriptors").glob("*.hex")), ids=lambda p: p.stem)
+def test_every_shared_descriptor_records_and_replays_through_the_pipeline(descriptor, tmp_path, capsys):
+    """Reports packed from hid-tools' layout of each real descriptor, written, replayed (q and --events)."""
+    from devices.generate import info_for, reports_for
+
+    info = info_for(descriptor.stem)
+    path = tmp_path / "r.hid"
+    with path.open("w") as f:
+        writer = RecordingWriter(f, [info])
+        for report in reports_for(info, 120, descriptor.stem):
+            writer.write(report)
+    code, lines, err = run_cli(capsys, "replay", str(path))
+    assert code == 0 and lines and "skipped" not in err
+    assert all(abs(math.fsum(c * c for c in json.loads(line)["q"]) - 1) < 1e-9 for line in lines)
+    code, events, _ = run_cli(capsys, "replay", str(path), "--events")
+    assert code == 0 and len(events) == len(lines)

@@ -223,36 +223,47 @@ class _Reader:
             out[key] = np.concatenate(chunks).astype(dtype, copy=False) if chunks else np.zeros(0, dtype=dtype)
         return out
 
+    GROUP_CHUNK = 1 << 15  # lines per matrix: bounds the index matrix (lines x length x 8 bytes)
+
     def _parse_group(self, group: np.ndarray, starts: np.ndarray, length: int):
-        mat = self.raw[starts[group][:, None] + np.arange(length)]
-        template = mat[0]
+        """All E: lines of one length, parsed with the layout of the first of them (None: no usable layout)."""
+        template = self.raw[starts[group[0]]:starts[group[0]] + length]
         spaces = np.flatnonzero(template == 32)
         if len(spaces) < 3 or spaces[0] != 2:
             return None
-        dot = 3 + int(np.flatnonzero(template[3:spaces[1]] == 46)[0]) if (template[3:spaces[1]] == 46).any() else -1
+        stamp = template[3:spaces[1]]
+        if not (stamp == 46).any():
+            return None
+        dot = 3 + int(np.flatnonzero(stamp == 46)[0])
         hex0 = int(spaces[2]) + 1
         nbytes = (length - hex0 + 1) // 3
-        if dot < 0 or (length - hex0 + 1) % 3 or not np.array_equal(spaces[2:], np.arange(hex0 - 1, length, 3)):
+        if (length - hex0 + 1) % 3 or not np.array_equal(spaces[2:], np.arange(hex0 - 1, length, 3)):
             return None
-        # Spaces and the dot where the first line has them; every other byte is checked
-        # as a digit or a hex digit below (a space there fails those checks).
-        ok = (mat[:, spaces] == 32).all(axis=1) & (mat[:, dot] == 46)
-
-        def number(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
-            digits = mat[:, a:b].astype(np.int64) - 48
-            good = ((digits >= 0) & (digits <= 9)).all(axis=1)
-            return digits @ (10 ** np.arange(b - a - 1, -1, -1, dtype=np.int64)), good
-
-        sec, good_sec = number(3, dot)
-        usec, good_usec = number(dot + 1, int(spaces[1]))
-        count, good_count = number(int(spaces[1]) + 1, int(spaces[2]))
-        hi = _HEX_LUT[mat[:, hex0::3]]
-        lo = _HEX_LUT[mat[:, hex0 + 1::3]]
-        ok &= good_sec & good_usec & good_count & (count == nbytes) & (hi != 255).all(axis=1) & (lo != 255).all(axis=1)
         if dot - 3 > 12 or spaces[1] - dot - 1 > 12:
             return None  # absurd digit counts: let the line loop report them
-        data = ((hi << 4) | lo)[ok]
-        return ok, (sec * 1_000_000 + usec)[ok], data
+        oks, times, datas = [], [], []
+        columns = np.arange(length)
+        for at in range(0, len(group), self.GROUP_CHUNK):
+            mat = self.raw[starts[group[at:at + self.GROUP_CHUNK]][:, None] + columns]
+            # Spaces and the dot where the first line has them; every other byte is checked
+            # as a digit or a hex digit below (a space there fails those checks).
+            ok = (mat[:, spaces] == 32).all(axis=1) & (mat[:, dot] == 46)
+
+            def number(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+                digits = mat[:, a:b].astype(np.int64) - 48
+                good = ((digits >= 0) & (digits <= 9)).all(axis=1)
+                return digits @ (10 ** np.arange(b - a - 1, -1, -1, dtype=np.int64)), good
+
+            sec, good_sec = number(3, dot)
+            usec, good_usec = number(dot + 1, int(spaces[1]))
+            count, good_count = number(int(spaces[1]) + 1, int(spaces[2]))
+            hi = _HEX_LUT[mat[:, hex0::3]]
+            lo = _HEX_LUT[mat[:, hex0 + 1::3]]
+            ok &= good_sec & good_usec & good_count & (count == nbytes) & (hi != 255).all(axis=1) & (lo != 255).all(axis=1)
+            oks.append(ok)
+            times.append((sec * 1_000_000 + usec)[ok])
+            datas.append(((hi << 4) | lo)[ok])
+        return np.concatenate(oks), np.concatenate(times), np.concatenate(datas)
 
     def _line(self, starts: np.ndarray, ends: np.ndarray, i: int) -> str:
         return self.data[starts[i]:ends[i]].decode("utf-8", errors="replace").strip()
