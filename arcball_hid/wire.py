@@ -16,7 +16,7 @@ Call order, for either side::
 Rules:
 
 * Every line is a JSON object.  A line that is not (bad UTF-8, bad JSON, a
-  ``NaN``, a non-object, a command with bad arguments) becomes an ``BadRequest``
+  ``NaN``, a non-object, a command with bad arguments) becomes a ``BadRequest``
   event (server side) or ``BadMessage`` event (client side); nothing raises,
   and the following lines parse normally.
 * A line longer than ``max_line_bytes`` (newline excluded) is a security limit,
