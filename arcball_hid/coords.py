@@ -57,7 +57,9 @@ class SensorFrame:
 
     Order of the steps (each the inverse-able one before the next):
     HID y down -> y up; ``swap_xy``; ``invert_x``/``invert_y``; rotation by
-    ``rotation_deg`` counter-clockwise; division by ``counts_per_radius``.
+    division by ``counts_per_radius`` (``y_counts_per_radius`` for y when the
+    device's counts are not square, as on a tablet whose sides differ);
+    rotation by ``rotation_deg`` counter-clockwise.
     All but the last two are integer operations (and the rotation too when it
     is a multiple of 90 degrees).
     """
@@ -67,6 +69,8 @@ class SensorFrame:
     invert_x: bool = False
     invert_y: bool = False
     rotation_deg: float = 0.0
+    #: counts per radius along (sphere-frame) y; 0 = the same as x
+    y_counts_per_radius: float = 0.0
     #: the rotation as a number of quarter turns (0..3), or None when it is not a multiple of 90
     quarter_turns: int | None = field(init=False, repr=False, compare=False)
 
@@ -77,6 +81,10 @@ class SensorFrame:
             raise ValueError(f"rotation_deg must be finite, got {self.rotation_deg!r}")
         turns = self.rotation_deg / 90.0
         object.__setattr__(self, "quarter_turns", int(turns) % 4 if turns == int(turns) else None)
+        if not (self.y_counts_per_radius >= 0 and math.isfinite(self.y_counts_per_radius)):
+            raise ValueError(f"y_counts_per_radius must be >= 0 and finite, got {self.y_counts_per_radius!r}")
+        if not self.y_counts_per_radius:
+            object.__setattr__(self, "y_counts_per_radius", float(self.counts_per_radius))
 
     def orient(self, c: Counts) -> Counts:
         """HID-frame counts -> sphere-frame counts (y up, swap, invert; integers stay integers)."""
@@ -98,22 +106,22 @@ class SensorFrame:
 
         The rotation by a non-multiple of 90 degrees happens here, on the sum.
         """
-        x, y = float(c[0]), float(c[1])
+        x = float(c[0]) / self.counts_per_radius
+        y = float(c[1]) / self.y_counts_per_radius
         if self.quarter_turns is None:
             a = math.radians(self.rotation_deg)
             ca, sa = math.cos(a), math.sin(a)
             x, y = ca * x - sa * y, sa * x + ca * y
-        s = self.counts_per_radius
-        return Cursor(x / s, y / s)
+        return Cursor(x, y)
 
     def from_cursor(self, cur: Cursor) -> tuple[float, float]:
         """The inverse of ``to_cursor``: radii -> sphere-frame counts (floats)."""
-        x, y = cur.x * self.counts_per_radius, cur.y * self.counts_per_radius
+        x, y = cur.x, cur.y
         if self.quarter_turns is None:
             a = -math.radians(self.rotation_deg)
             ca, sa = math.cos(a), math.sin(a)
             x, y = ca * x - sa * y, sa * x + ca * y
-        return (x, y)
+        return (x * self.counts_per_radius, y * self.y_counts_per_radius)
 
     def orient_batch(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``orient`` on int64 column arrays (same integer results)."""
@@ -132,14 +140,13 @@ class SensorFrame:
 
     def to_cursor_batch(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``to_cursor`` on column arrays (same float operations in the same order)."""
-        x = x.astype(np.float64)
-        y = y.astype(np.float64)
+        x = x.astype(np.float64) / self.counts_per_radius
+        y = y.astype(np.float64) / self.y_counts_per_radius
         if self.quarter_turns is None:
             a = math.radians(self.rotation_deg)
             ca, sa = math.cos(a), math.sin(a)
             x, y = ca * x - sa * y, sa * x + ca * y
-        s = self.counts_per_radius
-        return x / s, y / s
+        return x, y
 
 
 def wrap_cursor(cur: Cursor) -> Cursor:

@@ -71,11 +71,15 @@ class Pipeline:
         self.axes = dict(axes)
         probe = Tracker(self.axes, SensorFrame(1.0))
         if probe.kind == "absolute" and settings.counts_per_radius == 0:
-            cpr = tablet_counts_per_radius(self.axes)
+            # A tablet: the circle inscribed in its active area, round on the surface
+            # even when its counts per millimetre differ between x and y.
+            cpr_x, cpr_y = tablet_counts_per_radius(self.axes)
+            if settings.swap_xy != (SensorFrame(1.0, rotation_deg=settings.rotation_deg).quarter_turns in (1, 3)):
+                cpr_x, cpr_y = cpr_y, cpr_x
         else:
-            cpr = settings.radius_counts()
-        self.frame = SensorFrame(cpr, settings.swap_xy, settings.invert_x, settings.invert_y,
-                                 settings.rotation_deg)
+            cpr_x = cpr_y = settings.radius_counts()
+        self.frame = SensorFrame(cpr_x, settings.swap_xy, settings.invert_x, settings.invert_y,
+                                 settings.rotation_deg, y_counts_per_radius=cpr_y)
         self.tracker = Tracker(self.axes, self.frame)
         self.kind = device_kind(self.tracker)
         self.filter = PositionFilter(settings.filter, self.frame)
@@ -353,7 +357,7 @@ class Pipeline:
         band_w, follow, settle, enabled = band.band, band.follow_us, filt.settle_us, fs.enabled
         mincut, beta, dcut = fs.min_cutoff_hz, fs.beta, fs.d_cutoff_hz
         two_pi = 2.0 * math.pi
-        scale = frame.counts_per_radius
+        scale, y_scale = frame.counts_per_radius, frame.y_counts_per_radius
         rotate = frame.quarter_turns is None
         if rotate:
             angle = math.radians(frame.rotation_deg)
@@ -444,11 +448,10 @@ class Pipeline:
             if bx != hx or by != hy:
                 hx, hy = bx, by
                 t_held = t
-            fx_, fy_ = float(hx), float(hy)
+            gx = float(hx) / scale
+            gy = float(hy) / y_scale
             if rotate:
-                fx_, fy_ = ca * fx_ - sa * fy_, sa * fx_ + ca * fy_
-            gx = fx_ / scale
-            gy = fy_ / scale
+                gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
             if not enabled or (still and hx == rx and hy == ry) or t - t_held >= settle:
                 if enabled and (not snapped or ocx != gx or ocy != gy):
                     et, ex, ey, edx, edy = t, gx, gy, 0.0, 0.0

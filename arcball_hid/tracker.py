@@ -193,7 +193,18 @@ def _dial_names(axes: Mapping[str, AxisInfo]) -> list[str]:
     return names
 
 
-def tablet_counts_per_radius(axes: Mapping[str, AxisInfo]) -> float:
-    """Half the shorter side of an absolute pointer's logical range (the inscribed circle)."""
+def tablet_counts_per_radius(axes: Mapping[str, AxisInfo]) -> tuple[float, float]:
+    """Counts per radius (x, y) of an absolute pointer: the circle inscribed in its area.
+
+    With physical ranges in the descriptor the circle is round on the surface
+    (radius = half the shorter physical side, in each axis's own counts); without
+    them, half the shorter logical side on both axes.
+    """
     x, y = axes["x"], axes["y"]
-    return min(x.logical_max - x.logical_min, y.logical_max - y.logical_min) / 2.0
+    lx, ly = x.logical_max - x.logical_min, y.logical_max - y.logical_min
+    px, py = x.physical_max - x.physical_min, y.physical_max - y.physical_min
+    if px > 0 and py > 0:
+        r = min(px, py) / 2.0
+        return r * lx / px, r * ly / py
+    r = min(lx, ly) / 2.0
+    return r, r

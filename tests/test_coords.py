@@ -78,3 +78,10 @@ def test_to_ball_and_sensitivity():
     assert counts_per_radius_from(1000, 50.8) == pytest.approx(2000.0)
     with pytest.raises(ValueError):
         SensorFrame(0.0)
+
+
+def test_unequal_axis_scales():
+    frame = SensorFrame(100.0, y_counts_per_radius=200.0)
+    assert frame.to_cursor(Counts(100, 200)) == Cursor(1.0, 1.0)
+    assert frame.from_cursor(Cursor(1.0, 1.0)) == (100.0, 200.0)
+    assert SensorFrame(5.0).y_counts_per_radius == 5.0

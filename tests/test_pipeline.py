@@ -422,3 +422,45 @@ def test_drag_settings_override_profile():
     assert d.pipe.orientation.q == (1.0, 0.0, 0.0, 0.0)
     drag_rel(d, [(10, 0)] * 10, buttons=(3,))
     assert d.pipe.orientation.q != (1.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("dx_mm, dy_mm", [(67.5, 0.0), (0.0, -67.5)])
+def test_tablet_circle_is_round_on_the_surface(dx_mm, dy_mm):
+    """216 x 135 mm over 0..32767 on both axes: 67.5 mm right or up is the rim either way."""
+    axes = {"x": AxisInfo("x", False, 0, 32767, physical_min=0, physical_max=216),
+            "y": AxisInfo("y", False, 0, 32767, physical_min=0, physical_max=135)}
+    settings = dataclasses.replace(load_profile("tablet"), filter=CLEAN)
+    pipe = Pipeline("tablet", axes, settings)
+    d = Driver(pipe)
+    cx, cy = 16383, 16383
+    d.report(x=cx, y=cy)
+    d.report(buttons=(1,), x=cx, y=cy)
+    tx, ty = cx + round(dx_mm * 32767 / 216), cy + round(dy_mm * 32767 / 135)
+    for i in range(1, 21):
+        d.report(buttons=(1,), x=cx + (tx - cx) * i // 20, y=cy + (ty - cy) * i // 20)
+    d.report(buttons=(), x=tx, y=ty)
+    assert deg(pipe.orientation.q, arcball.IDENTITY) == pytest.approx(180.0, abs=0.5)
+
+
+def test_rotated_sensor_frame():
+    """A trackball sensor mounted a quarter turn round: its y motion is the user's x."""
+    settings = dataclasses.replace(load_profile("mouse"), counts_per_radius=2000.0, filter=CLEAN,
+                                   rotation_deg=90.0)
+    d = Driver(Pipeline("ball", REL, settings))
+    drag_rel(d, [(0, 10)] * 50)  # the sensor sees "down"; rotated 90 degrees ccw that is "right"
+    assert_turned(d.pipe.orientation.q, "right")
+    settings = dataclasses.replace(settings, rotation_deg=0.0, swap_xy=True)
+    d = Driver(Pipeline("ball", REL, settings))
+    drag_rel(d, [(0, 10)] * 50)  # swapped: the sensor's y is the cursor's x
+    assert_turned(d.pipe.orientation.q, "right")
+
+
+def test_clutch_without_return_to_center_keeps_the_cursor():
+    settings = dataclasses.replace(load_profile("trackball"), counts_per_radius=2000.0,
+                                   drag=DragSettings(mode="clutch", rest_ms=100, return_to_center=False))
+    pipe = Pipeline("ball", REL, settings)
+    d = Driver(pipe)
+    for _ in range(40):
+        d.report(dx=10, dy=0)
+    d.rest(200)
+    assert not pipe.arcball.dragging and pipe.tracker.counts() == (400, 0)

@@ -73,8 +73,8 @@ def test_counter_first_value_is_the_reference():
 
 
 def test_tablet_is_centered_and_sized_by_its_range():
-    t = Tracker(TAB, SensorFrame(tablet_counts_per_radius(TAB)))
-    assert tablet_counts_per_radius(TAB) == 16383 / 2
+    t = Tracker(TAB, SensorFrame(tablet_counts_per_radius(TAB)[0]))
+    assert tablet_counts_per_radius(TAB) == (16383 / 2, 16383 / 2)  # no physical size: logical units
     t.feed(PointerReport(t_us=0, x=16383, y=8191))
     assert t.raw_counts() == Counts(0, 0)
     t.feed(PointerReport(t_us=1, x=20000, y=0))
@@ -113,3 +113,12 @@ def test_add_batch_equals_add(values, counter):
         one.append(a.total)
     assert b.add_batch(np.array(values)).tolist() == one
     assert b.total == a.total
+
+
+def test_tablet_circle_is_round_on_a_surface_with_unequal_sides():
+    # firmware_sim's tablet: 0..32767 on both axes over 216 x 135 mm.
+    axes = {"x": AxisInfo("x", False, 0, 32767, physical_min=0, physical_max=216),
+            "y": AxisInfo("y", False, 0, 32767, physical_min=0, physical_max=135)}
+    cx, cy = tablet_counts_per_radius(axes)
+    assert cx / (32767 / 216) == pytest.approx(67.5)  # half the shorter side, in mm
+    assert cy / (32767 / 135) == pytest.approx(67.5)
