@@ -231,3 +231,19 @@ def test_fast_orientation_encoder_refuses_nan(bad):
         wire.encode_orientation(Orientation(t_us=0, device="d", q=(bad, 0.0, 0.0, 1.0)), 1)
     with pytest.raises(ValueError):
         wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0), axis=(bad, 0.0, 0.0)), 1)
+
+
+@given(st.lists(st.binary(max_size=80), max_size=30), st.integers(8, 200))
+def test_random_bytes_never_raise_and_every_line_is_one_event(chunks, limit):
+    server = wire.ServerConnection(max_line_bytes=limit)
+    events = []
+    for chunk in chunks:
+        server.receive_data(chunk)
+        events += server.events_received()
+    data = b"".join(chunks)
+    if server.closed:
+        assert isinstance(events[-1], wire.LineTooLong)
+        return
+    complete = [line for line in data.split(b"\n")[:-1] if line.strip()]
+    assert len(events) == len(complete)
+    assert all(isinstance(e, (wire.BadRequest, *wire.COMMANDS.values())) for e in events)
