@@ -14,8 +14,9 @@ Rules of this module:
 * Call order: ``feed(report)`` per report (returns whether anything moved), then
   read ``counts()`` / ``dial_totals``; ``recenter()`` when the cursor returns
   to the center; ``expect_lost(n)`` when the transport says n reports were lost.
-  Nothing here raises after construction; values outside the logical range
-  are taken as they come (the decoder already counted anything malformed).
+  Nothing here raises, for any axes a descriptor can declare; values outside
+  the logical range are taken as they come (the decoder already counted
+  anything malformed).
 """
 
 from __future__ import annotations
@@ -57,8 +58,7 @@ class AxisAccumulator:
         self.kind = axis_kind(info)
         self.span = info.logical_max - info.logical_min + 1
         if self.kind == "counter" and self.span < 2:
-            raise ValueError(f"{info.name}: a wrapping counter needs a logical range, got "
-                             f"{info.logical_min}..{info.logical_max}")
+            self.kind = "absolute"  # a "counter" with no range to wrap in: take its values as they are
         self.mid = (info.logical_min + info.logical_max) // 2
         self.last: int | None = None
         self.total = 0
@@ -120,9 +120,9 @@ class Tracker:
         else:
             self._fields = None
         if self.x is not None:
-            if self.x.kind != self.y.kind:
-                raise ValueError(f"x and y axes differ in kind ({self.x.kind} and {self.y.kind})")
-            self.kind = self.x.kind
+            # A quirky descriptor may mix kinds; each axis still accumulates by its own
+            # rule, and the pair is handled as relative (it can be recentered).
+            self.kind = self.x.kind if self.x.kind == self.y.kind else "relative"
         self.dials = tuple(AxisAccumulator(axes[name]) for name in _dial_names(axes))
         # The origin (in HID-frame totals) is where the cursor is at the center.
         self.origin_x = 0

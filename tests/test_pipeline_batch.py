@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import random
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,3 +117,36 @@ def test_feed_batch_empty_and_all_invalid():
     out = pipe.feed_batch({"valid": np.zeros(3, dtype=bool), "dx": np.ones(3), "dy": np.ones(3)},
                           np.arange(3))
     assert (out == (1.0, 0.0, 0.0, 0.0)).all() and pipe.status()["reports"] == 0
+
+
+RECORDINGS = sorted((Path(__file__).parent / "data" / "hid" / "recordings").glob("*.hid"))
+
+
+@pytest.mark.parametrize("path", RECORDINGS, ids=lambda p: p.stem)
+def test_feed_batch_equals_feed_on_real_recordings(path):
+    """hid-recorder files of real descriptors: decode + feed row by row == decode_batch + feed_batch."""
+    from arcball_hid.config import DeviceConfig
+    from arcball_hid.errors import DescriptorError
+    from arcball_hid.hidspec.decode import PointerDecoder
+    from arcball_hid.hidspec.recording import Recording
+
+    rec = Recording.parse(path)
+    checked = 0
+    for dev in rec.devices:
+        try:
+            one, many = PointerDecoder(dev.info.report_descriptor), PointerDecoder(dev.info.report_descriptor)
+        except DescriptorError:
+            continue
+        settings = DeviceConfig(name="d", url="replay:x").settings_for(dev.info)
+        a, b = Pipeline("d", one.axes, settings), Pipeline("d", many.axes, settings)
+        expected = np.empty((len(dev.events), 4))
+        for i, raw in enumerate(dev.events):
+            report = one.decode(raw)
+            if report is not None:
+                a.feed(report)
+            expected[i] = a.orientation.q
+        cols = many.decode_batch([raw.data for raw in dev.events])
+        got = b.feed_batch(cols, np.array([raw.t_us for raw in dev.events], dtype=np.int64))
+        assert np.array_equal(got, expected)
+        checked += 1
+    assert checked

@@ -122,3 +122,16 @@ def test_tablet_circle_is_round_on_a_surface_with_unequal_sides():
     cx, cy = tablet_counts_per_radius(axes)
     assert cx / (32767 / 216) == pytest.approx(67.5)  # half the shorter side, in mm
     assert cy / (32767 / 135) == pytest.approx(67.5)
+
+
+def test_quirky_axes_never_raise():
+    mixed = {"x": AxisInfo("x", False, 0, 100), "y": AxisInfo("y", False, 0, 65535, wrap=True)}
+    t = Tracker(mixed, SensorFrame(1.0))
+    assert t.kind == "relative"
+    t.feed(PointerReport(t_us=0, x=50, y=65535))
+    t.feed(PointerReport(t_us=1, x=60, y=2))
+    assert t.raw_counts() == Counts(60 - 50, 3)
+    flat = {"dial0": AxisInfo("dial0", False, 5, 5, wrap=True)}
+    t = Tracker(flat, SensorFrame(1.0))
+    t.feed(PointerReport(t_us=0, dials=(5,)))
+    assert t.dial_totals == (0,)
