@@ -161,15 +161,14 @@ class Pipeline:
         if not self.clutch.dragging and self.clutch.mode == "button":
             self._rest = held
 
-    def _begin(self, t: int, buttons: tuple[int, ...], before: Counts) -> None:
-        axis_set = None
+    def _armed_set(self, buttons: tuple[int, ...]) -> str | None:
+        """The axis set a drag starting with ``buttons`` held would use (None = free)."""
         for name, button in self.modifiers:
             if button in buttons:
-                axis_set = name
-                break
-        if axis_set is None and self.persistent:
-            axis_set = self.settings.constraint.axes
-        self._axis_set = axis_set
+                return name
+        return self.settings.constraint.axes if self.persistent else None
+
+    def _arm(self, axis_set: str | None) -> None:
         if axis_set == "world":
             self.arcball.axes = self.world_axes
         elif axis_set == "config":
@@ -177,6 +176,26 @@ class Pipeline:
         else:
             self.arcball.axes = axis_set  # None, "view" or "body"
         self.arcball.constrain = axis_set is not None
+
+    def hover_axis(self) -> tuple[float, float, float] | None:
+        """The constraint axis (view frame) a drag starting now would pick, for the paper's
+        highlighting of the nearest arc before the click; None when no constraint is armed.
+        During a drag: the drag's axis."""
+        if self.arcball.dragging:
+            return self.arcball.axis
+        axis_set = self._armed_set(self._buttons)
+        if axis_set is None:
+            return None
+        self._arm(axis_set)
+        start = self.frame.to_cursor(self._rest if self.clutch.mode == "clutch" else self.filter.raw)
+        index = self.arcball.nearest(start.x, start.y)
+        axes = self.arcball.current_axes()
+        return None if index is None or axes is None else axes[index]
+
+    def _begin(self, t: int, buttons: tuple[int, ...], before: Counts) -> None:
+        axis_set = self._armed_set(buttons)
+        self._axis_set = axis_set
+        self._arm(axis_set)
         if self.clutch.mode == "clutch":
             start = self.frame.to_cursor(self._rest)  # the motion that began the drag counts
         else:
@@ -302,6 +321,7 @@ class Pipeline:
             "dragging": self.arcball.dragging,
             "constraint": self._axis_set,
             "persistent_constraint": self.persistent,
+            "hover_axis": None if (axis := self.hover_axis()) is None else list(axis),
             "cursor": [cur.x, cur.y],
             "counts": list(self.tracker.counts()),
             "dials": list(self.tracker.dial_totals),

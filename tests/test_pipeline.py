@@ -464,3 +464,16 @@ def test_clutch_without_return_to_center_keeps_the_cursor():
         d.report(dx=10, dy=0)
     d.rest(200)
     assert not pipe.arcball.dragging and pipe.tracker.counts() == (400, 0)
+
+
+def test_hover_axis_highlights_the_arc_a_click_would_pick():
+    settings = dataclasses.replace(load_profile("mouse"), counts_per_radius=2000.0, filter=CLEAN)
+    pipe = Pipeline("m", REL, settings)
+    d = Driver(pipe)
+    d.report(dx=600, dy=0)
+    assert pipe.hover_axis() is None                      # nothing armed: free rotation
+    d.report(buttons=(2,))                                # the view-axes modifier held
+    assert pipe.hover_axis() == (0.0, 1.0, 0.0)           # right of center: the y axis' arc
+    assert pipe.status()["hover_axis"] == [0.0, 1.0, 0.0]
+    d.report(buttons=(1, 2))
+    assert pipe.arcball.dragging and pipe.hover_axis() == pipe.arcball.axis == (0.0, 1.0, 0.0)

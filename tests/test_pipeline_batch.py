@@ -150,3 +150,27 @@ def test_feed_batch_equals_feed_on_real_recordings(path):
         assert np.array_equal(got, expected)
         checked += 1
     assert checked
+
+
+from hypothesis import HealthCheck, given, settings as hsettings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@hsettings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(["mouse", "trackball", "tablet"]), st.booleans(), st.integers(0, 3),
+       st.sampled_from([0.0, 5.0, 30.0]), st.sampled_from(["button", "clutch"]), st.booleans(), st.booleans(),
+       st.sampled_from([0.0, 90.0, 33.0]), st.booleans(), st.integers(0, 10**6))
+def test_feed_batch_equals_feed_for_any_settings(profile, enabled, band, settle, mode, home, wrap, rot, swap, seed):
+    axes = {"mouse": REL, "trackball": CTR, "tablet": TAB}[profile]
+    base = load_profile("tablet" if profile == "tablet" else "mouse")
+    settings = dataclasses.replace(
+        base, wrap=wrap, rotation_deg=rot, swap_xy=swap,
+        filter=FilterSettings(enabled=enabled, dead_band=band, settle_ms=settle),
+        drag=DragSettings(mode=mode, rest_ms=20.0, start_counts=2, return_to_center=home),
+        constraint=ConstraintSettings(view_button=2, toggle_button=3, axes="body"))
+    cols, t = script(axes, 400, seed)
+    expected = one_by_one(Pipeline("d", axes, settings), cols, t)
+    batch = Pipeline("d", axes, settings)
+    got = np.concatenate([batch.feed_batch({k: v[:150] for k, v in cols.items()}, t[:150]),
+                          batch.feed_batch({k: v[150:] for k, v in cols.items()}, t[150:])])
+    assert np.array_equal(got, expected)
