@@ -42,7 +42,10 @@ from typing import TextIO
 import numpy as np
 
 from arcball_hid.errors import DescriptorError, RecordingError
-from arcball_hid.hidspec.descriptor import ItemType, parse_items
+from arcball_hid.hidspec import usages as hut
+from arcball_hid.hidspec.descriptor import (
+    CONSTANT, RELATIVE, VARIABLE, WRAP, CollectionType, GlobalTag, ItemType, LocalTag, MainTag, parse_items,
+)
 from arcball_hid.reports import DeviceInfo, RawReport
 
 _HEX_LUT = np.full(256, 255, dtype=np.uint8)
@@ -420,10 +423,34 @@ def descriptor_comment_lines(descriptor: bytes) -> list[str]:
     except DescriptorError as exc:
         return [f"# (descriptor not readable: {exc})"]
     lines = []
+    page = 0
+    depth = 0
     for item in items:
         hexes = ", ".join(f"0x{b:02x}" for b in item.raw)
-        value = f" ({item.sdata if item.type == ItemType.GLOBAL and item.tag in (1, 3) else item.udata})" if item.data else ""
-        lines.append(f"# {hexes + ',':<30} // {item.name.replace('_', ' ').title()}{value}  {item.offset}")
+        name = item.name.replace("_", " ").title().replace("Report Id", "Report ID")
+        value = ""
+        if item.type == ItemType.GLOBAL and item.tag == GlobalTag.USAGE_PAGE:
+            page = item.udata & 0xFFFF
+            value = f" ({hut.PAGE_NAMES.get(page, f'0x{page:02x}')})"
+        elif item.type == ItemType.LOCAL and item.tag in (LocalTag.USAGE, LocalTag.USAGE_MINIMUM, LocalTag.USAGE_MAXIMUM):
+            usage = item.udata if len(item.data) == 4 else (page << 16) | item.udata
+            value = f" ({hut.usage_name(usage) if item.tag == LocalTag.USAGE else item.udata})"
+        elif item.type == ItemType.MAIN and item.tag == MainTag.COLLECTION:
+            kind = item.udata & 0xFF
+            value = f" ({CollectionType(kind).name.replace('_', ' ').title() if kind in CollectionType._value2member_map_ else hex(kind)})"
+        elif item.type == ItemType.MAIN and item.tag in (MainTag.INPUT, MainTag.OUTPUT, MainTag.FEATURE):
+            flags = item.udata
+            words = ["Cnst" if flags & CONSTANT else "Data", "Var" if flags & VARIABLE else "Arr",
+                     "Rel" if flags & RELATIVE else "Abs"] + (["Wrap"] if flags & WRAP else [])
+            value = f" ({','.join(words)})"
+        elif item.data:
+            signed = item.type == ItemType.GLOBAL and item.tag in (GlobalTag.LOGICAL_MINIMUM, GlobalTag.PHYSICAL_MINIMUM)
+            value = f" ({item.sdata if signed else item.udata})"
+        if item.type == ItemType.MAIN and item.tag == MainTag.END_COLLECTION:
+            depth = max(depth - 1, 0)
+        lines.append(f"# {hexes + ',':<30} // {' ' * depth}{name}{value}  {item.offset}")
+        if item.type == ItemType.MAIN and item.tag == MainTag.COLLECTION:
+            depth += 1
     return lines
 
 
