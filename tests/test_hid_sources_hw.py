@@ -46,6 +46,7 @@ def test_first_hid_pointer_opens_and_its_reports_decode():
     assert isinstance(seen[0], Connected), seen[0]
     decoder = PointerDecoder(seen[0].info.report_descriptor)
     reports = [e for e in seen if isinstance(e, RawReport)]
-    decoded = [decoder.decode(r) for r in reports]
-    assert decoder.counters["short"] == 0
-    assert all(d is not None for d in decoded if reports) or decoder.counters["ignored"]
+    for r in reports:
+        decoder.decode(r)
+    # every report is a pointer report or one of the device's other report IDs, none short or unknown
+    assert decoder.counters["decoded"] + decoder.counters["ignored"] == len(reports)
