@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import os
 import shutil
 import subprocess
@@ -10,6 +11,7 @@ import sys
 import pytest
 
 from _daemon_helpers import ROOT, DaemonProcess, poll, short_dir
+from arcball_hid.client import AsyncClient
 
 
 @pytest.fixture
@@ -50,6 +52,16 @@ def test_two_devices_each_with_its_own_arcball_and_name(workdir):
         with d.client() as c:
             assert c.get("right").q == (0.0, 1.0, 0.0, 0.0)  # resting device keeps what it was set to
             assert c.get("left").q != (0.0, 1.0, 0.0, 0.0)
+        async def with_async_client() -> list:
+            async with AsyncClient(d.socket) as ac:
+                stream = ac.subscribe(devices=["left"], rate=100)
+                got = [await anext(stream) for _ in range(5)]
+                await stream.aclose()
+                got.append(await ac.reset("right"))
+                return got
+
+        got = asyncio.run(asyncio.wait_for(with_async_client(), 20))
+        assert {m.device for m in got[:5]} == {"left"} and got[5].q == (1.0, 0.0, 0.0, 0.0)
         devices = d.status()["devices"]
         assert [x["name"] for x in devices] == ["left", "right"]
         assert devices[0]["counters"]["published"] > devices[1]["counters"]["published"]
