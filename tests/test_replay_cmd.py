@@ -215,3 +215,17 @@ def test_every_shared_descriptor_records_and_replays_through_the_pipeline(descri
     assert all(abs(math.fsum(c * c for c in json.loads(line)["q"]) - 1) < 1e-9 for line in lines)
     code, events, _ = run_cli(capsys, "replay", str(path), "--events")
     assert code == 0 and len(events) == len(lines)
+
+
+def test_device_option_and_record_duration(tmp_path, capsys):
+    multi = DATA / "recordings" / "generated-multi-slimblade-and-tablet.hid"
+    code, lines, _ = run_cli(capsys, "replay", str(multi), "--device", "1", "--events")
+    assert code == 0 and len(lines) == 150 and all(json.loads(line)["device"] == 1 for line in lines)
+    code, _, err = run_cli(capsys, "replay", str(multi), "--device", "5")
+    assert code == 1 and "no device 5" in err
+    out = tmp_path / "short.hid"
+    code, _, _ = run_cli(capsys, "record", f"replay:{DATA / 'recordings' / 'generated-qemu-usb-tablet.hid'}?loop=-1",
+                         "-o", str(out), "--duration", "0.3")
+    assert code == 0
+    rec = Recording.parse(out)  # stopped by the clock mid-stream: still a complete, readable file
+    assert rec.infos[0].name == "QEMU usb-tablet" and rec.warnings == []
