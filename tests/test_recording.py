@@ -77,7 +77,9 @@ def test_multi_device_file_events_follow_the_last_d_line():
         ("R: x 05 01\n", "line 1: R: needs"),
         ("R: 2 05 01\nI: 3 zz 1\n", "line 2: I: needs"),
         ("D: one\n", "line 1: D: needs a device number"),
-        ("E: 000000.000000 1 01\n", "no R: descriptor"),
+        ("E: 000000.000000 1 01\n", "no R: "),
+        ("", "not a hid-recorder file"),
+        ("just some text\n", "not a hid-recorder file"),
     ],
 )
 def test_bad_headers_raise_naming_the_line(text, message):

@@ -355,6 +355,8 @@ class _Reader:
                 continue
             infos[index] = DeviceInfo(name=h.name, report_descriptor=h.descriptor, bus=h.bus,
                                       vendor_id=h.vendor_id, product_id=h.product_id, phys=h.phys)
+        if not infos:
+            raise RecordingError("no R: (report descriptor) line: not a hid-recorder file")
         packed = self._merge(fast, slow_events, device_marks)
         missing = sorted(set(np.unique(packed.device).tolist()) - set(infos))
         if missing:
