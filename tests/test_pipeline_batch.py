@@ -174,3 +174,16 @@ def test_feed_batch_equals_feed_for_any_settings(profile, enabled, band, settle,
     got = np.concatenate([batch.feed_batch({k: v[:150] for k, v in cols.items()}, t[:150]),
                           batch.feed_batch({k: v[150:] for k, v in cols.items()}, t[150:])])
     assert np.array_equal(got, expected)
+
+
+@pytest.mark.soak
+@pytest.mark.parametrize("seed", range(20))
+def test_soak_feed_batch_equals_feed_long_scripts(seed):
+    """Long scripts (60 000 rows each) for every case: bit-identical, no NaN, unit quaternions."""
+    for case in sorted(CASES):
+        axes, settings = CASES[case]
+        cols, t = script(axes, 60_000, 1000 + seed)
+        expected = one_by_one(Pipeline("d", axes, settings), cols, t)
+        got = Pipeline("d", axes, settings).feed_batch(cols, t)
+        assert np.array_equal(got, expected)
+        assert np.isfinite(got).all() and np.allclose(np.einsum("ij,ij->i", got, got), 1.0, atol=1e-9)
