@@ -104,7 +104,8 @@ class FilterSettings:
                            min=0.0)
     d_cutoff_hz: float = _setting(50.0, "cutoff of the speed estimate the 1-euro filter uses",
                                   min=0.0, min_exclusive=True)
-    dead_band: int = _setting(2, "counts the position must move before the output follows (0 = off)", min=0)
+    dead_band: int = _setting(2, "counts the position must move before the output follows (0 = off); "
+                              "steady motion is then followed count by count (steps within settle_ms)", min=0)
     settle_ms: float = _setting(30.0, "after this long without new counts the output snaps to the exact position",
                                 min=0.0)
 
