@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import sys
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -34,8 +35,17 @@ from typing import Any, Mapping
 from arcball_hid.errors import ConfigError
 from arcball_hid.reports import DeviceInfo
 
-#: Where the shipped configuration lives (next to the package in a source tree).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+def _shipped_config_dir() -> Path:
+    """Where the shipped configuration lives: ``configs/`` beside the package in a
+    source tree or editable install, else ``<prefix>/share/arcball-hid`` where a
+    wheel puts it (pyproject's data-files)."""
+    source_tree = Path(__file__).resolve().parent.parent / "configs"
+    installed = Path(sys.prefix) / "share" / "arcball-hid"
+    return source_tree if source_tree.is_dir() or not installed.is_dir() else installed
+
+
+CONFIG_DIR = _shipped_config_dir()
 DEFAULT_CONFIG = CONFIG_DIR / "default.toml"
 BUILTIN_PROFILE_DIR = CONFIG_DIR / "profiles"
 
