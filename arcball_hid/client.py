@@ -220,7 +220,10 @@ class AsyncClient:
             opener = asyncio.open_unix_connection(self.address)
         else:
             opener = asyncio.open_connection(*self.address)
-        self._reader, self._writer = await asyncio.wait_for(opener, self.timeout)
+        # asyncio.timeout, not wait_for: on Python 3.11 wait_for can drop a cancellation
+        # that races the result (the caller's task would run on after cancel()).
+        async with asyncio.timeout(self.timeout):
+            self._reader, self._writer = await opener
         while self._core.hello is None:
             await self._receive()
             self._core.take_reply(-1)
@@ -245,7 +248,8 @@ class AsyncClient:
     async def _receive(self) -> None:
         if self._reader is None:
             raise ConnectionError("not connected")
-        data = await asyncio.wait_for(self._reader.read(65536), self.timeout)
+        async with asyncio.timeout(self.timeout):  # not wait_for: see connect()
+            data = await self._reader.read(65536)
         if not data:
             raise ConnectionError("the daemon closed the connection")
         self._core.conn.receive_data(data)

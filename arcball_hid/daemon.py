@@ -58,8 +58,7 @@ log = logging.getLogger("arcball_hid.daemon")
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
 RESTART_DELAY_S = 1.0
-STOP_WAIT_S = 0.5  # per cancellation attempt when stopping a device
-STOP_ATTEMPTS = 10
+STOP_WAIT_S = 2.0  # a device task that ignores its cancellation this long is abandoned (logged)
 
 
 # ---------------------------------------------------------------------------
@@ -139,33 +138,29 @@ class DeviceRunner:
         self._task = asyncio.get_running_loop().create_task(self._run(), name=f"device:{self.name}")
 
     async def stop(self) -> None:
-        """Stop the device's tasks and release the device.  Never raises, always returns."""
+        """Cancel the device's tasks, then release the device.  Never raises; waits at most STOP_WAIT_S.
+
+        The sources let a cancellation through wherever they wait (the serial
+        source no longer uses ``asyncio.wait_for``, which on Python 3.11 could
+        drop one), so one cancel ends the task; the bound only guards against a
+        backend bug, which is logged rather than hanging the shutdown.
+        """
         self._stopping = True
-        if self.source is not None:
-            # First mark the source closed, so its events() loop ends by itself even if a
-            # cancellation is lost (Python 3.11's wait_for can swallow one that races a wakeup).
-            try:
-                await self.source.close()
-            except Exception:  # a backend's close must not stop the shutdown
-                log.exception("device=%s close failed", self.name)
-        for task in (self._tick_task, self._task):
-            if task is None:
-                continue
-            for _attempt in range(STOP_ATTEMPTS):
-                task.cancel()
-                done, _ = await asyncio.wait({task}, timeout=STOP_WAIT_S)
-                if done:
-                    break
-            else:
-                log.error("device=%s task did not stop after %d cancellations; abandoned", self.name, STOP_ATTEMPTS)
-                continue
-            if not task.cancelled() and task.exception() is not None:
-                log.error("device=%s task ended with %r", self.name, task.exception())
+        tasks = [task for task in (self._tick_task, self._task) if task is not None]
+        for task in tasks:
+            task.cancel()
+        if tasks:
+            done, pending = await asyncio.wait(tasks, timeout=STOP_WAIT_S)
+            for task in pending:
+                log.error("device=%s task %s did not stop within %.1fs; abandoned", self.name, task.get_name(), STOP_WAIT_S)
+            for task in done:
+                if not task.cancelled() and task.exception() is not None:
+                    log.error("device=%s task %s ended with %r", self.name, task.get_name(), task.exception())
         self._task = self._tick_task = None
         if self.source is not None:
             try:
-                await self.source.close()  # again: the task may have reopened it before it saw the cancel
-            except Exception:
+                await self.source.close()
+            except Exception:  # a backend's close must not stop the shutdown
                 log.exception("device=%s close failed", self.name)
             self.source = None
 

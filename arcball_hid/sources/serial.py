@@ -106,9 +106,17 @@ class SerialSource(Source):
                 if left <= 0:
                     raise SourceError(f"{self.path}: no HELLO within {self.hello_timeout:g} s "
                                       "(is it an arcball-hid serial device? see docs/serial-protocol.md)")
+                # Wait for data or the resend deadline, whichever comes first.  Not
+                # asyncio.wait_for: on Python 3.11 it returns the inner result and drops a
+                # cancellation that lands while the wakeup is being delivered, and the
+                # daemon's stop then never ends.  A timer that sets the same event keeps
+                # this a plain await, which always raises CancelledError when cancelled.
                 self._wakeup.clear()
-                with contextlib.suppress(TimeoutError):  # no answer yet: ask again
-                    await asyncio.wait_for(self._wakeup.wait(), min(HELLO_RESEND_S, left))
+                timer = loop.call_later(min(HELLO_RESEND_S, left), self._wakeup.set)
+                try:
+                    await self._wakeup.wait()
+                finally:
+                    timer.cancel()
         except BaseException:
             await self._disconnect()
             raise
