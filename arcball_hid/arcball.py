@@ -24,7 +24,9 @@ The scalar functions use plain floats and ``math``; ``Arcball.drag`` (about
 half a microsecond, see ``bench/bench_arcball.py``) folds the start point and
 start orientation into one linear map at ``begin``.  The ``*_batch`` forms do
 the scalar functions' arithmetic in the same order on numpy arrays, for
-replaying long recordings, and agree with them to rounding (1e-12 is tested).
+replaying long recordings, and agree with them to rounding (1e-12 is tested);
+``Arcball.drag_batch`` uses ``drag``'s folded map in ``drag``'s operation
+order and is bit-identical to it (tested), so replay equals live input.
 """
 
 from __future__ import annotations
@@ -82,6 +84,8 @@ _ON_AXIS = 1e-12
 _INF = math.inf
 _sqrt = math.sqrt  # one global lookup instead of two on the drag path
 _TWO_PI = 2.0 * math.pi
+# Below this many rows drag_batch calls drag row by row (numpy calls cost more).
+_DRAG_ROWS_MIN = 48
 
 
 class ArcballError(ArcballHidError, ValueError):
@@ -789,39 +793,122 @@ class Arcball:
     # -- batch ------------------------------------------------------------
 
     def drag_batch(self, xy: np.ndarray) -> np.ndarray:
-        """Orientations (N, 4) of the drag in progress at each position of ``xy`` (N, 2).
+        """Orientations (N, 4) of ``drag`` at each position of ``xy`` (N, 2), bit for bit.
 
-        Equal (to rounding) to calling ``drag`` on each row; the controller
-        ends at the last row, as if dragged there.  Rows with NaN keep the
-        orientation of the row before.  Begins at the first row if not dragging.
+        Exactly (bit for bit) what calling ``drag`` on each row returns, and the
+        controller ends in the same state (``orientation``, ``arc``): the same
+        roundings in the same order, as numpy elementwise operations (IEEE
+        ``+ - * /`` and ``sqrt`` are exact per element; no matmul or sums that
+        could reorder).  Rows until a drag is in progress go through ``drag``
+        (the first valid one begins); NaN rows keep the orientation of the row
+        before; rare rows (a cursor so far out that squaring overflows, a point
+        on the constraint axis) and drags with a detent (whose trigonometry
+        numpy does not round like ``math``) are done row by row.
         """
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        if len(xy) == 0:
-            return np.empty((0, 4))
-        if not self._dragging:
-            self.begin(float(xy[0, 0]), float(xy[0, 1]))
-        good = ~np.isnan(xy).any(axis=1)
-        pts = _map_rows(xy, (self._cx, self._cy), self._r, self.wrap, good)
-        if self._axis is not None:
-            pts = constrain_to_axis_batch(pts, self._axis, _unit=True)
-        q = quat_from_ball_points_batch(self._p0, pts)
-        q = quat_normalize_batch(q)
-        if self._detent is not None:
-            q = _snap_batch(q, self._detent)
-        out = quat_mul_batch(q, self._qstart)
-        if not good.all():
-            # Carry the last good orientation forward over NaN rows.
-            idx = np.where(good, np.arange(len(out)), -1)
-            np.maximum.accumulate(idx, out=idx)
-            before = idx < 0
-            idx[before] = 0
-            out = out[idx]
-            out[before] = self._qnow
-        if good.any():
-            last = int(np.flatnonzero(good)[-1])
-            self._p1 = tuple(float(c) for c in pts[last])
-        self._qnow = tuple(float(c) for c in out[-1])
+        return self._drag_columns(xy[:, 0], xy[:, 1])
+
+    def _drag_columns(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """``drag_batch`` on separate x and y columns (float64, same length)."""
+        n = len(x)
+        out = np.empty((n, 4))
+        i = 0
+        while i < n and not self._dragging:
+            out[i] = self.drag(float(x[i]), float(y[i]))
+            i += 1
+        if n - i < _DRAG_ROWS_MIN or self._detent is not None:
+            drag = self.drag
+            for j, (xj, yj) in enumerate(zip(x[i:].tolist(), y[i:].tolist()), i):
+                out[j] = drag(xj, yj)
+            return out
+        if i:
+            x, y, rest = x[i:], y[i:], out[i:]
+        else:
+            rest = out
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            self._drag_rows(x, y, rest)
         return out
+
+    def _drag_rows(self, x: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+        """The vectorized body of ``drag_batch`` (a drag in progress, no detent)."""
+        r = self._r
+        px = (x - self._cx) / r
+        py = (y - self._cy) / r
+        r2 = px * px + py * py
+        inside = r2 <= 1.0
+        pz = np.sqrt(1.0 - r2)  # NaN outside: replaced below
+        odd = np.zeros(len(x), dtype=bool)  # rows done one by one
+        if not inside.all():
+            # Arcball._point, outside the circle (NaN r2 -> odd, then ignored).
+            out_rows = np.flatnonzero(~inside)
+            r2o = r2[out_rows]
+            d = np.sqrt(r2o)
+            if self.wrap:
+                f = np.fmod(d + 1.0, 2.0) - 1.0
+                k = f / d
+                px[out_rows] = px[out_rows] * k
+                py[out_rows] = py[out_rows] * k
+                pz[out_rows] = np.sqrt(np.maximum(0.0, 1.0 - f * f))
+            else:
+                s = 1.0 / d
+                px[out_rows] = px[out_rows] * s
+                py[out_rows] = py[out_rows] * s
+                pz[out_rows] = 0.0
+            odd[out_rows] = ~(r2o < _INF)  # infinite (far silhouette) or NaN (ignored)
+        axis = self._axis
+        if axis is not None:
+            # The inlined constrain_to_axis of drag.
+            ax, ay, az = axis
+            dot = px * ax + py * ay + pz * az
+            qx = px - ax * dot
+            qy = py - ay * dot
+            qz = pz - az * dot
+            nrm = np.sqrt(qx * qx + qy * qy + qz * qz)
+            odd |= ~(nrm > _ON_AXIS)
+            nrm = np.where(qz < 0.0, -nrm, nrm)
+            px, py, pz = qx / nrm, qy / nrm, qz / nrm
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = self._b
+        out[:, 0] = b0 * px + b1 * py + b2 * pz
+        out[:, 1] = b3 * px + b4 * py + b5 * pz
+        out[:, 2] = b6 * px + b7 * py + b8 * pz
+        out[:, 3] = b9 * px + b10 * py + b11 * pz
+        p0x, p0y, p0z = self._p0
+        home = (px == p0x) & (py == p0y) & (pz == p0z)
+        if home.any():
+            out[home] = self._qstart  # back at the start point: exactly the start orientation
+        last = len(x) - 1
+        if odd.any():
+            for j in np.flatnonzero(odd).tolist():
+                p = self._drag_point(float(x[j]), float(y[j]))
+                if p is None:
+                    out[j] = out[j - 1] if j else self._qnow  # NaN: drag keeps the orientation
+                    continue
+                px[j], py[j], pz[j] = p
+                out[j] = self._qstart if p == self._p0 else self._fold_apply(p)
+            good = np.flatnonzero(~np.isnan(r2))
+            if not len(good):
+                return
+            last = int(good[-1])
+        self._p1 = (float(px[last]), float(py[last]), float(pz[last]))
+        self._qnow = tuple(out[last].tolist())
+
+    def _drag_point(self, x: float, y: float) -> Point | None:
+        """The (constrained) sphere point ``drag`` uses for (x, y); None for a NaN position."""
+        p = self._point(x, y)
+        if p is None or self._axis is None:
+            return p
+        return _constrain(p[0], p[1], p[2], *self._axis)
+
+    def _fold_apply(self, p: Point) -> Quat:
+        """``drag``'s B p (no detent), for one point."""
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = self._b
+        px, py, pz = p
+        return (
+            b0 * px + b1 * py + b2 * pz,
+            b3 * px + b4 * py + b5 * pz,
+            b6 * px + b7 * py + b8 * pz,
+            b9 * px + b10 * py + b11 * pz,
+        )
 
 
 # --------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Batch forms (numpy, for replaying recordings) agree with the scalar forms to 1e-12.
+"""Batch forms (numpy, for replaying recordings) agree with the scalar forms to 1e-12;
+``Arcball.drag_batch`` agrees with ``drag`` bit for bit.
 
 Random inputs cover inside and outside the circle, chunk boundaries (the batch
 code works in chunks of 8192 rows), far-away and infinite positions and the
@@ -147,49 +148,85 @@ def test_quat_normalize_batch_equals_scalar(seed):
         quat_normalize_batch(np.array([[1.0, 0, 0, 0], [0.0, 0, 0, 0]]))
 
 
-@pytest.mark.parametrize(
-    "settings",
-    [
-        {},
-        {"axes": "view", "constrain": True},
-        {"axes": "body", "constrain": True},
-        {"axes": [(1, 1, 0), (0, 0, -1)], "constrain": True},
-        {"detent": math.radians(15)},
-        {"wrap": True},
-        {"wrap": True, "axes": "view", "constrain": True, "detent": math.radians(10)},
-    ],
-)
-def test_drag_batch_equals_dragging_row_by_row(settings):
+DRAG_SETTINGS = [
+    {},
+    {"axes": "view", "constrain": True},
+    {"axes": "body", "constrain": True},
+    {"axes": [(1, 1, 0), (0, 0, -1)], "constrain": True},
+    {"detent": math.radians(15)},
+    {"wrap": True},
+    {"wrap": True, "axes": "view", "constrain": True, "detent": math.radians(10)},
+    {"wrap": True, "axes": [(0.3, -0.2, 0.9)], "constrain": True},
+]
+
+
+def assert_same_drag(scalar: Arcball, batch: Arcball, xy: np.ndarray) -> None:
+    """drag_batch == drag row by row, bit for bit, and the controllers end in the same state."""
+    want = np.array([scalar.drag(x, y) for x, y in xy.tolist()]).reshape(-1, 4)
+    got = batch.drag_batch(xy)
+    assert got.shape == want.shape and np.array_equal(got, want)
+    assert batch.orientation == scalar.orientation
+    assert batch.arc == scalar.arc and batch.axis == scalar.axis and batch.dragging == scalar.dragging
+    assert batch.end() == scalar.end()
+
+
+@pytest.mark.parametrize("settings", DRAG_SETTINGS)
+def test_drag_batch_equals_dragging_row_by_row_bit_for_bit(settings):
     rng = np.random.default_rng(5)
     start = quat_from_axis_angle((1, 2, -1), 0.8)
     xy = rng.uniform(-450, 450, (3000, 2))
     xy[100] = (math.nan, 0.0)  # NaN rows are ignored by both
     xy[101] = (0.0, math.nan)
+    xy[200] = (35.0, 5.0)  # back at the start point: exactly the start orientation
+    xy[300] = (1e200, -1e200)  # squaring overflows: the far silhouette
+    xy[2999] = (math.nan, math.nan)  # the last row ignored: the state is the row before's
     scalar = Arcball((20, -10), 150, orientation=start, **settings)
     batch = Arcball((20, -10), 150, orientation=start, **settings)
     for ball in (scalar, batch):
         ball.begin(35.0, 5.0)
-    want = np.array([scalar.drag(x, y) for x, y in xy])
-    got = batch.drag_batch(xy)
-    assert np.max(np.abs(got - want)) <= TOL
-    assert np.max(np.abs(np.subtract(batch.orientation, scalar.orientation))) <= TOL
-    assert np.max(np.abs(np.subtract(batch.arc, scalar.arc))) <= TOL
-    assert batch.axis == scalar.axis
-    assert np.max(np.abs(np.subtract(batch.end(), scalar.end()))) <= TOL
+    assert_same_drag(scalar, batch, xy)
+
+
+def test_drag_batch_on_the_constraint_axis_and_short_batches():
+    """A point on the constraint axis (the paper's arbitrary choice), and batches shorter than
+    the row-by-row threshold, in both forms."""
+    for n in (1, 5, ab._DRAG_ROWS_MIN - 1, ab._DRAG_ROWS_MIN, 500):
+        xy = np.tile([[0.0, 0.0], [0.3, 0.1]], (n, 1))[:n]
+        scalar = Arcball(axes=[(0.0, 0.0, 1.0)], constrain=True)
+        batch = Arcball(axes=[(0.0, 0.0, 1.0)], constrain=True)
+        for ball in (scalar, batch):
+            ball.begin(0.2, 0.4)
+        assert_same_drag(scalar, batch, xy)
 
 
 def test_drag_batch_begins_when_not_dragging_and_handles_leading_nan():
     xy = np.array([[math.nan, 1.0], [0.1, 0.2], [0.5, 0.2], [0.0, -0.3]])
-    ball = Arcball()
-    got = ball.drag_batch(xy[1:])
-    ref = Arcball()
-    want = [ref.drag(x, y) for x, y in xy[1:]]
-    assert np.max(np.abs(got - np.array(want))) <= TOL
+    assert_same_drag(Arcball(), Arcball(), xy[1:])
+    assert_same_drag(Arcball(), Arcball(), xy)  # the NaN row begins nothing, the next begins
+    assert_same_drag(Arcball(), Arcball(), np.tile(xy, (40, 1)))
     ball = Arcball()
     ball.begin(0.0, 0.0)
     got = ball.drag_batch(xy)
     assert np.array_equal(got[0], (1.0, 0.0, 0.0, 0.0))
     assert ball.drag_batch(np.zeros((0, 2))).shape == (0, 4)
+
+
+from hypothesis import given, settings as hsettings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra import numpy as hnp  # noqa: E402
+
+
+@hsettings(max_examples=60, deadline=None)
+@given(st.sampled_from(range(len(DRAG_SETTINGS))),
+       hnp.arrays(np.float64, st.tuples(st.integers(0, 200), st.just(2)),
+                  elements=st.one_of(st.floats(-3, 3), st.sampled_from([0.0, -0.0, 1.0, -1.0, math.nan, 1e160]))),
+       st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)), st.booleans())
+def test_drag_batch_is_drag_for_any_positions(which, xy, start, begun):
+    scalar, batch = (Arcball(orientation=(0.9, 0.1, -0.3, 0.2), **DRAG_SETTINGS[which]) for _ in range(2))
+    if begun:
+        for ball in (scalar, batch):
+            ball.begin(*start)
+    assert_same_drag(scalar, batch, xy)
 
 
 def test_batch_forms_handle_tiny_and_huge_rows_like_the_scalar_forms():
