@@ -340,12 +340,14 @@ class Pipeline:
         state afterwards are exactly (bit for bit) those of feeding the rows one
         by one (the last Orientation carries the time of the batch's last row).
 
-        The integer sums and the sensor frame are vectorized (numpy cumsums); the
-        dead band, settle rule, 1-euro filter and clutch, each step depending on
-        the last, run as one tight loop with the state in locals; the Arcball
-        step is the scalar ``Arcball.drag`` (about half a microsecond), which
-        keeps the result bit-identical to ``feed``.  Encoder boxes and pending
-        loss estimates go row by row through ``feed``.
+        How: the integer sums and the sensor frame are vectorized (numpy
+        cumsums); the dead band, settle rule, 1-euro filter and clutch, each
+        step depending on the last, run as one tight loop with the state in
+        locals, which only notes the cursor of each row; the Arcball then turns
+        each drag session's cursors into orientations at once
+        (``Arcball.drag_batch``, bit-identical to ``drag``), and the rows
+        between sessions keep the orientation the last session ended with.
+        Encoder boxes and pending loss estimates go row by row through ``feed``.
         """
         t_us = np.asarray(t_us, dtype=np.int64)
         n = len(t_us)
@@ -354,20 +356,21 @@ class Pipeline:
             return out
         valid = np.asarray(columns.get("valid", np.ones(n, dtype=bool)), dtype=bool)
         masks = columns.get("buttons")
-        masks = [0] * n if masks is None else [int(m) for m in masks]
         if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost:
+            masks = [0] * n if masks is None else np.asarray(masks).astype(np.uint64).tolist()
             return self._feed_rows(columns, t_us, valid, masks, out)
         rows = np.flatnonzero(valid)
+        m = len(rows)
         fx, fy = self.tracker.fields
         tx = self.tracker.x.add_batch(np.asarray(columns[fx])[rows])
         ty = self.tracker.y.add_batch(np.asarray(columns[fy])[rows])
         cxs, cys = self.frame.orient_batch(tx, ty)
         cxs, cys = cxs.tolist(), cys.tolist()
         times = t_us[rows].tolist()
-        self.counters["reports"] += len(rows)
+        masks = [0] * m if masks is None else np.asarray(masks)[rows].astype(np.uint64).tolist()
+        self.counters["reports"] += m
 
         ball, filt, clutch, frame, fs = self.arcball, self.filter, self.clutch, self.frame, self.settings.filter
-        drag = ball.drag
         toggle = self.settings.constraint.toggle_button
         toggle_bit = 1 << (toggle - 1) if toggle else 0
         button_mode = clutch.mode == "button"
@@ -375,29 +378,37 @@ class Pipeline:
         rest_us, start_counts = clutch.rest_us, clutch.start_counts
         band = filt.band
         band_w, follow, settle, enabled = band.band, band.follow_us, filt.settle_us, fs.enabled
-        mincut, beta, dcut = fs.min_cutoff_hz, fs.beta, fs.d_cutoff_hz
+        euro = filt.euro
         two_pi = 2.0 * math.pi
+        if enabled:
+            mincut, beta = euro.min_cutoff_hz, euro.beta
+            two_pi_dcut = two_pi * euro.d_cutoff_hz  # (two_pi * dcut) * dt: the scalar filter's order
         scale, y_scale = frame.counts_per_radius, frame.y_counts_per_radius
         rotate = frame.quarter_turns is None
+        ca = sa = 0.0
         if rotate:
             angle = math.radians(frame.rotation_deg)
             ca, sa = math.cos(angle), math.sin(angle)
-        euro = filt.euro
         hypot = math.hypot
+        steps: dict[int, tuple[float, float]] = {}  # t - t_prev (us) -> (dt s, the 1-euro's speed alpha)
         tuples: dict[int, tuple[int, ...]] = {}
         place = self._needs_place
         buttons = self._buttons
         prev_mask = sum(1 << (b - 1) for b in buttons)
-        q_out: list[tuple[float, float, float, float]] = [None] * len(rows)  # type: ignore[list-item]
+        q_rows = out[rows] if m < n else out  # the valid rows' orientations, filled run by run
+        cur_x = [0.0] * m  # the cursor of each row of a drag session
+        cur_y = [0.0] * m
+        run = 0  # first row of the run in progress: a drag session, or rows between sessions
 
         # The filter's and clutch's state, in locals (written back by store()).
         def load():
-            nonlocal rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, ocx, ocy, t_raw, t_held, snapped, et, ex, ey, edx, edy
-            nonlocal dragging, t_motion, rest_x, rest_y, ox, oy
+            nonlocal rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped
+            nonlocal et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy
             rx, ry = filt.raw
             bx, by = band.x, band.y
             bsx, bsy, btx, bty = band.sx, band.sy, band.tx, band.ty
             hx, hy = filt.held
+            gx, gy = frame.to_cursor(filt.held)
             ocx, ocy = filt.out
             t_raw, t_held, snapped = filt._t_raw, filt._t_held, filt._snapped
             if enabled:
@@ -418,18 +429,23 @@ class Pipeline:
             clutch.dragging, clutch._t_motion = dragging, t_motion
             self._rest = Counts(rest_x, rest_y)
 
+        def close_run(k: int) -> None:
+            """Orientations of rows run..k-1: the session's drags, or the orientation between sessions."""
+            if k <= run:
+                return
+            if dragging:
+                q_rows[run:k] = ball.drag_batch(np.array([cur_x[run:k], cur_y[run:k]]).T)
+            else:
+                q_rows[run:k] = ball.orientation
+
         rx = ry = bx = by = bsx = bsy = btx = bty = hx = hy = t_raw = t_held = et = 0
-        ex = ey = edx = edy = 0.0
+        gx = gy = ex = ey = edx = edy = ocx = ocy = 0.0
         rest_x = rest_y = ox = oy = t_motion = 0
-        ocx = ocy = 0.0
         snapped = dragging = False
         load()
-        last_x = last_y = math.nan  # the last point dragged to in this batch (NaN: none yet)
-        last_q = ball.orientation
-        masks = [masks[r] for r in rows.tolist()]
-        for k in range(len(rows)):
-            t = times[k]
-            mask = masks[k]
+        k = -1
+        for t, mask, cx, cy in zip(times, masks, cxs, cys):
+            k += 1
             if mask != prev_mask:
                 buttons = tuples.get(mask)
                 if buttons is None:
@@ -438,8 +454,8 @@ class Pipeline:
                     self.persistent = not self.persistent
                     self.counters["toggles"] += 1
                 prev_mask = mask
-            cx = cxs[k] - ox
-            cy = cys[k] - oy
+            cx -= ox
+            cy -= oy
             if place and self._needs_place:
                 self._needs_place = False
                 store()
@@ -455,103 +471,114 @@ class Pipeline:
             still = t - t_raw >= settle
             d = rx - bx
             if d:
-                sgn = 1 if d > 0 else -1
-                if (sgn == bsx and t - btx < follow) or abs(d) > band_w:
-                    bx, bsx, btx = rx, sgn, t
+                if d > 0:
+                    if (bsx == 1 and t - btx < follow) or d > band_w:
+                        bx, bsx, btx = rx, 1, t
+                elif (bsx == -1 and t - btx < follow) or -d > band_w:
+                    bx, bsx, btx = rx, -1, t
             d = ry - by
             if d:
-                sgn = 1 if d > 0 else -1
-                if (sgn == bsy and t - bty < follow) or abs(d) > band_w:
-                    by, bsy, bty = ry, sgn, t
+                if d > 0:
+                    if (bsy == 1 and t - bty < follow) or d > band_w:
+                        by, bsy, bty = ry, 1, t
+                elif (bsy == -1 and t - bty < follow) or -d > band_w:
+                    by, bsy, bty = ry, -1, t
             if still and (bx != rx or by != ry):
                 bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
             if bx != hx or by != hy:
                 hx, hy = bx, by
                 t_held = t
-            gx = float(hx) / scale
-            gy = float(hy) / y_scale
-            if rotate:
-                gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
+                gx = float(hx) / scale  # frame.to_cursor(held)
+                gy = float(hy) / y_scale
+                if rotate:
+                    gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
             if not enabled or (still and hx == rx and hy == ry) or t - t_held >= settle:
                 if enabled and (not snapped or ocx != gx or ocy != gy):
                     et, ex, ey, edx, edy = t, gx, gy, 0.0, 0.0
                 ocx, ocy = gx, gy
                 snapped = hx == rx and hy == ry
             else:
+                # OneEuroFilter.filter, inlined
                 snapped = False
-                dt = (t - et) * 1e-6
-                if dt > 0.0:
+                step = t - et
+                if step > 0:
+                    try:
+                        dt, ad = steps[step]
+                    except KeyError:
+                        dt = step * 1e-6
+                        ad = 1.0 / (1.0 + 1.0 / (two_pi_dcut * dt))
+                        steps[step] = (dt, ad)
                     et = t
-                    ad = 1.0 / (1.0 + 1.0 / (two_pi * dcut * dt))
                     edx += ad * ((gx - ex) / dt - edx)
                     edy += ad * ((gy - ey) / dt - edy)
-                    cutoff = mincut + beta * hypot(edx, edy)
-                    a = 1.0 / (1.0 + 1.0 / (two_pi * cutoff * dt))
+                    a = 1.0 / (1.0 + 1.0 / (two_pi * (mincut + beta * hypot(edx, edy)) * dt))
                     ex += a * (gx - ex)
                     ey += a * (gy - ey)
                 ocx, ocy = ex, ey
             # ---- Clutch.update, inlined
-            event = None
             if button_mode:
-                pressed = bool(mask & drag_bits)
-                if pressed and not dragging:
-                    dragging = True
-                    event = BEGIN
-                elif not pressed and dragging:
+                if mask & drag_bits:
+                    if not dragging:
+                        close_run(k)
+                        run = k
+                        dragging = True
+                        store()
+                        self._begin(t, buttons, Counts(before_x, before_y))
+                        self._press(Counts(before_x, before_y), Counts(cx, cy), t)
+                        load()
+                elif dragging:
+                    close_run(k)
+                    run = k
                     dragging = False
-                    event = END
+                    self._ended(t, Counts(before_x, before_y), store, load, int(tx[k]), int(ty[k]))
+                    load()
+                else:
+                    rest_x, rest_y = hx, hy
+                    continue
             elif dragging:
                 if hx != held_bx or hy != held_by:
                     t_motion = t
                 elif t - t_motion >= rest_us:
+                    close_run(k)
+                    run = k
                     dragging = False
-                    event = END
+                    self._ended(t, Counts(before_x, before_y), store, load, int(tx[k]), int(ty[k]))
+                    load()
+                    continue
             elif max(abs(hx - rest_x), abs(hy - rest_y)) >= start_counts:
+                close_run(k)
+                run = k
                 dragging = True
                 t_motion = t
-                event = BEGIN
-            # ---- the Arcball
-            if event is None:
-                if dragging:
-                    # The same point gives the same orientation (drag is a pure function of it).
-                    if ocx != last_x or ocy != last_y:
-                        last_x, last_y = ocx, ocy
-                        last_q = drag(ocx, ocy)
-                    q_out[k] = last_q
-                    continue
-            elif event == BEGIN:
                 store()
                 self._begin(t, buttons, Counts(before_x, before_y))
-                if button_mode:
-                    self._press(Counts(before_x, before_y), Counts(cx, cy), t)
                 load()
-                last_x, last_y = ocx, ocy
-                q_out[k] = last_q = drag(ocx, ocy)
-                continue
             else:
-                store()
-                self._end(t, Counts(before_x, before_y))
-                if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
-                    # recenter() took the batch's final totals: the center is this row's.
-                    self.tracker.origin_x, self.tracker.origin_y = int(tx[k]), int(ty[k])
-                load()
-            if button_mode and not dragging:
-                rest_x, rest_y = hx, hy
-            q_out[k] = ball.orientation
+                continue
+            cur_x[k] = ocx
+            cur_y[k] = ocy
+        close_run(m)
         store()
         self._buttons = buttons
-        if len(rows):
-            out[rows] = q_out
-        # Rows that decoded to nothing keep the orientation of the row before.
-        if len(rows) < n:
+        if m < n:
+            out[rows] = q_rows
+            # Rows that decoded to nothing keep the orientation of the row before.
             idx = np.where(valid, np.arange(n), -1)
             np.maximum.accumulate(idx, out=idx)
             carry = ~valid & (idx >= 0)
             out[carry] = out[idx[carry]]
             out[idx < 0] = self._last.q
-        if len(rows):
+        if m:
             self._publish(times[-1])
         return out
+
+    def _ended(self, t: int, before: Counts, store, load, total_x: int, total_y: int) -> None:
+        """A drag session ended at row time ``t`` inside ``feed_batch`` (state stored, then reloaded)."""
+        store()
+        self._end(t, before)
+        if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
+            # recenter() took the batch's final totals: the center is this row's.
+            self.tracker.origin_x, self.tracker.origin_y = total_x, total_y
 
     def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
                    masks: list[int], out: np.ndarray) -> np.ndarray:
