@@ -103,15 +103,95 @@ class _Progress:
             self.stream.write("\n")
 
 
-# -- JSON lines, built as byte matrices with numpy ----------------------------------------
+# -- JSON lines, built as matrices of 4-byte words with numpy ---------------------------
 # Formatting floats one by one (repr) costs more than decoding and the pipeline
-# together, so each chunk of lines is built as a uint8 matrix: fixed-width columns
-# of ASCII digits, with NUL bytes where a number is shorter, then the NULs are
-# dropped.  Times are exact (integer microseconds -> "s.uuuuuu"); q components
-# are written with Q_DECIMALS fixed decimals (error at most 5e-13).
+# together, so each chunk of lines is built as a matrix: one row per line, one
+# column per 4 bytes of it (a uint32 word), looked up in tables of the ASCII
+# text of 0..9999, with NUL bytes where a field is shorter (the sign of a
+# positive number, leading zeros, padding of literals); the NULs are dropped
+# at the end (``bytes.translate``).  Times are exact (integer microseconds ->
+# "s.uuuuuu"); q components are rounded to Q_DECIMALS fixed decimals
+# (``rint(q * 1e12)``, error at most 5e-13).
 
 Q_DECIMALS = 12
 
+
+def _word_table(texts: list[str]) -> np.ndarray:
+    """uint32 words of 4-character ASCII texts (native byte order: the bytes land in text order)."""
+    return np.frombuffer("".join(texts).encode("ascii"), dtype=np.uint32)
+
+
+def _words(text: str) -> list[np.uint32]:
+    """A literal as uint32 words, NUL-padded at the front to a multiple of 4 bytes."""
+    return list(_word_table([text.rjust(-(-len(text) // 4) * 4, "\0")]))
+
+
+_DIGITS4 = _word_table([f"{i:04d}" for i in range(10_000)])  # "0000".."9999"
+_NUMBER4 = _word_table([f"{i}".rjust(4, "\0") for i in range(10_000)])  # no leading zeros: "\0\0\0" "7"
+_BLANK = _NUMBER4.dtype.type(0)  # a leading group of zeros: nothing at all
+_DOT2 = _word_table([f".{i:02d}\0" for i in range(100)])  # ".00\0"..".99\0"
+# "[" or "," then "-" or NUL, the units digit and the point: indexed by negative * 10 + units.
+_HEADS = {prefix: _word_table([f"{prefix}{sign}{units}." for sign in ("\0", "-") for units in range(10)])
+          for prefix in "[,"}
+
+
+def _number_words(values: np.ndarray) -> list[np.ndarray]:
+    """Non-negative int64 values as columns of uint32 words of their decimal digits (no leading zeros)."""
+    top = int(values.max()) if len(values) else 0
+    groups = -(-len(str(top)) // 4)
+    columns = []
+    leading = None  # rows whose higher groups were all zero
+    for g in range(groups - 1, -1, -1):
+        part = values // 10 ** (4 * g) % 10_000
+        if leading is None:
+            columns.append(_NUMBER4[part] if g == 0 else np.where(part == 0, _BLANK, _NUMBER4[part]))
+            leading = part == 0
+        else:
+            short = _NUMBER4[part] if g == 0 else np.where(part == 0, _BLANK, _NUMBER4[part])
+            columns.append(np.where(leading, short, _DIGITS4[part]))
+            leading &= part == 0
+    return columns
+
+
+def _text(columns: list) -> str:
+    """Rows of uint32 words (each column an array or one constant word) as ASCII text, NULs dropped."""
+    n = max(len(c) for c in columns if isinstance(c, np.ndarray))
+    matrix = np.empty((n, len(columns)), dtype=np.uint32)
+    for j, column in enumerate(columns):
+        matrix[:, j] = column
+    return matrix.tobytes().translate(None, b"\0").decode("ascii")
+
+
+def q_lines(t_us: np.ndarray, device: int, q: np.ndarray) -> str:
+    """``{"t":1.234567,"device":0,"q":[w,x,y,z]}`` lines (newline-terminated) for rows of (t_us, q).
+
+    ``t_us`` non-negative integer microseconds; ``q`` rows of components in [-1, 1].
+    """
+    n = len(t_us)
+    if not n:
+        return ""
+    t_us = np.asarray(t_us, dtype=np.int64)
+    scaled = np.rint(np.asarray(q, dtype=np.float64) * 10.0 ** Q_DECIMALS).astype(np.int64)
+    mag = np.abs(scaled)
+    units = mag // 10 ** Q_DECIMALS  # unit quaternion: 0 or 1
+    fraction = mag - units * 10 ** Q_DECIMALS
+    head = units + np.where(scaled < 0, 10, 0)
+    high = fraction // 10 ** 8
+    fraction -= high * 10 ** 8
+    middle = fraction // 10_000
+    low = fraction - middle * 10_000
+    micro = t_us % 1_000_000
+    hundreds = micro // 10_000
+    columns = [*_words('{"t":'), *_number_words(t_us // 1_000_000), _DOT2[hundreds],
+               _DIGITS4[micro - hundreds * 10_000], *_words(f',"device":{device},"q":')]
+    for k in range(4):
+        columns += [_HEADS["[" if k == 0 else ","][head[:, k]], _DIGITS4[high[:, k]], _DIGITS4[middle[:, k]],
+                    _DIGITS4[low[:, k]]]
+    columns += _words("]}\n")
+    return _text(columns)
+
+
+# -- the --events lines, as byte matrices (fixed-width columns, NUL where shorter)
 
 def _literal(text: str, n: int) -> np.ndarray:
     return np.broadcast_to(np.frombuffer(text.encode(), dtype=np.uint8), (n, len(text)))
@@ -143,26 +223,8 @@ def _time_blocks(t_us: np.ndarray) -> list[np.ndarray]:
 
 
 def _join(blocks: list[np.ndarray]) -> str:
-    flat = np.concatenate(blocks, axis=1).ravel()
-    return flat[flat != 0].tobytes().decode("ascii")
-
-
-def q_lines(t_us: np.ndarray, device: int, q: np.ndarray) -> str:
-    """``{"t":1.234567,"device":0,"q":[w,x,y,z]}`` lines (newline-terminated) for rows of (t_us, q)."""
-    n = len(t_us)
-    if not n:
-        return ""
-    scaled = np.rint(np.asarray(q, dtype=np.float64) * 10.0 ** Q_DECIMALS).astype(np.int64)
-    mag = np.abs(scaled)
-    sign = np.where(scaled < 0, ord("-"), 0).astype(np.uint8)
-    whole = (mag // 10 ** Q_DECIMALS + 48).astype(np.uint8)  # unit quaternion: 0 or 1
-    fraction = _digits((mag % 10 ** Q_DECIMALS).ravel(), Q_DECIMALS, True).reshape(n, 4, Q_DECIMALS)
-    blocks = [_literal('{"t":', n), *_time_blocks(t_us), _literal(f',"device":{device},"q":[', n)]
-    for k in range(4):
-        blocks += [_literal(",", n)] if k else []
-        blocks += [sign[:, k:k + 1], whole[:, k:k + 1], _literal(".", n), fraction[:, k]]
-    blocks.append(_literal("]}\n", n))
-    return _join(blocks)
+    """Byte-matrix blocks side by side, as ASCII text with the NULs dropped."""
+    return np.concatenate(blocks, axis=1).tobytes().translate(None, b"\0").decode("ascii")
 
 
 def event_lines(columns: dict[str, np.ndarray], t_us: np.ndarray, device: int, decoder: PointerDecoder) -> str:
