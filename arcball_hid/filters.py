@@ -18,6 +18,14 @@ time always an argument):
   when the counts have not changed for ``settle_ms`` the output snaps to the
   exact position (so a gesture always ends exactly where the counts say, and a
   device at rest shows no drift at all).
+* Reports are the samples; ``tick`` only reads the clock for the settle rule.
+  The 1-euro filter's clock is the latest report's time: a reset at a tick
+  (``reset(..., at_report=False)``, the settle snap in ``tick``) keeps it
+  there.  A tick's time may run ahead of reports still to come (the daemon
+  ticks at "last report + host time since", and a backlog read late carries
+  earlier device times); were the filter's clock set to it, those reports
+  would look reordered (no time passed) and the output would freeze until
+  device time caught up.
 """
 
 from __future__ import annotations
@@ -152,7 +160,7 @@ class PositionFilter:
     """
 
     __slots__ = ("frame", "settings", "band", "euro", "settle_us", "raw", "held", "out",
-                 "_t_raw", "_t_held", "_snapped")
+                 "_t_raw", "_t_held", "_snapped", "_t_report")
 
     def __init__(self, settings: FilterSettings, frame: SensorFrame) -> None:
         self.frame = frame
@@ -162,14 +170,20 @@ class PositionFilter:
         self.euro: Filter = (OneEuroFilter(settings.min_cutoff_hz, settings.beta, settings.d_cutoff_hz)
                              if settings.enabled else NoFilter())
         self.settle_us = int(round(settings.settle_ms * 1000))
+        self._t_report = 0  # the latest report's time: the 1-euro filter's clock
         self.reset(Counts(0, 0), 0)
 
-    def reset(self, counts: Counts, t_us: int) -> Cursor:
+    def reset(self, counts: Counts, t_us: int, at_report: bool = True) -> Cursor:
+        """The cursor jumps to ``counts`` at ``t_us``.  ``at_report`` false: the jump is
+        not part of a report (a tick ended a drag, a command): the 1-euro's clock stays at
+        the latest report's time (see the module rules)."""
         self.raw = counts
         self.band.reset(counts.x, counts.y)
         self.held = counts
         self.out = self.frame.to_cursor(counts)
-        self.euro.reset(self.out.x, self.out.y, t_us)
+        if at_report:
+            self._t_report = max(self._t_report, t_us)
+        self.euro.reset(self.out.x, self.out.y, t_us if at_report else self._t_report)
         self._t_raw = self._t_held = t_us
         self._snapped = True
         return self.out
@@ -179,6 +193,8 @@ class PositionFilter:
         if counts != self.raw:
             self.raw = counts
             self._t_raw = t_us
+        if t_us > self._t_report:
+            self._t_report = t_us
         return self._update(t_us)
 
     def tick(self, t_us: int) -> Cursor | None:
@@ -204,7 +220,7 @@ class PositionFilter:
         target = self.frame.to_cursor(held)
         if not self.settings.enabled or (still and held == raw) or t_us - self._t_held >= self.settle_us:
             if not self._snapped or self.out != target:
-                self.euro.reset(target.x, target.y, t_us)
+                self.euro.reset(target.x, target.y, t_us if sample else self._t_report)
             self.out = target
             self._snapped = held == raw
             return target

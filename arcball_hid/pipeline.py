@@ -117,7 +117,20 @@ class Pipeline:
         return self._last
 
     def feed(self, report: PointerReport) -> Orientation | None:
-        """Take one report; the new Orientation, or None when nothing changed."""
+        """Take one report; the new Orientation, or None when nothing changed.
+
+        None means the published state (q, dragging, arc, axis) is bit for bit the
+        last one: a report without motion, motion held by the dead band (jitter
+        at rest), a report whose time does not advance (duplicated or reordered:
+        the 1-euro filter keeps its output), a clutch not yet past
+        ``start_counts``, a button that is no drag button, or motion the Arcball
+        maps to the same sphere point (radially outside the circle without wrap,
+        or across a constraint's arc).  Reports stamped before
+        the time of an earlier ``tick`` (the daemon's ticks run at an extrapolated
+        device time, ahead of a backlog it reads late) are new samples for the
+        filter, not reordered ones: see ``filters``' module rules.
+        Never raises for a report the decoder can produce.
+        """
         t = report.t_us
         self._t = t
         self.counters["reports"] += 1
@@ -227,7 +240,8 @@ class Pipeline:
         self._axis_set = None
         if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
             self.tracker.recenter()
-            self.filter.reset(Counts(0, 0), t)
+            # Ended by a report (before given) or by a tick, whose time is no report's.
+            self.filter.reset(Counts(0, 0), t, at_report=before is not None)
         self._rest = self.filter.held
 
     def _encoders(self, t: int, dial_moved: bool) -> None:
@@ -293,7 +307,7 @@ class Pipeline:
         self.encoder_clutch.cancel()
         self.tracker.recenter()
         counts = self.tracker.counts()
-        self.filter.reset(counts, t_us)
+        self.filter.reset(counts, t_us, at_report=False)
         self._rest = counts
         return self.set_orientation(IDENTITY, t_us)
 
@@ -559,6 +573,8 @@ class Pipeline:
             cur_y[k] = ocy
         close_run(m)
         store()
+        if m:
+            filt._t_report = max(filt._t_report, int(t_us[rows].max()))
         self._buttons = buttons
         if m < n:
             out[rows] = q_rows

@@ -362,6 +362,29 @@ def test_tick_ends_a_rested_drag_without_reports():
     assert o is not None and not o.dragging
 
 
+@pytest.mark.parametrize("stall_ms", [40, 300])
+@pytest.mark.parametrize("profile", ["trackball", "mouse"])
+def test_a_tick_ahead_of_late_reports_does_not_freeze_the_output(stall_ms, profile):
+    """The daemon ticks at "last report time + host time since"; when the host reads a backlog
+    late (a stall of the writer or of the machine), that tick time runs ahead of the device
+    times of the reports still to come.  The settle snap (40 ms) or the rest end and return to
+    center (300 ms) at the tick must not make those reports look reordered to the 1-euro
+    filter: each one moves the ball, so each one changes the orientation.
+    (Before the fix the output froze until device time passed the tick: at 8 kHz, 320 reports
+    without a new orientation for 40 ms, the daemon bench's "39482 of 40000 published".)"""
+    settings = dataclasses.replace(load_profile(profile), counts_per_radius=2000.0)
+    pipe = Pipeline("ball", REL, settings)
+    d = Driver(pipe, rate_hz=8000)
+    for i in range(800):
+        d.report(dx=3, dy=i % 2, buttons=(1,))
+    assert pipe.tick(d.t + stall_ms * 1000) is not None  # settled (40 ms) or ended (300 ms, trackball)
+    before = len(d.outs)
+    for i in range(800):
+        d.report(dx=3, dy=i % 2, buttons=(1,))  # the backlog: device times from before the tick
+    assert len(d.outs) - before == 800
+    assert pipe.orientation.dragging
+
+
 def test_losses_counted_and_filled():
     settings = dataclasses.replace(load_profile("mouse"), filter=CLEAN, fill_lost=True)
     pipe = Pipeline("m", REL, settings)

@@ -103,7 +103,9 @@ def test_feed_batch_equals_feed_bit_for_bit(case, seed):
         got.append(batch.feed_batch({k: v[a:b] for k, v in cols.items()}, t[a:b]))
     got = np.concatenate(got)
     assert np.array_equal(got, expected)
-    # ... and the pipeline goes on exactly as if fed one by one.
+    # ... and the pipeline goes on exactly as if fed one by one, also after a tick whose
+    # time runs ahead of the next reports (the daemon's extrapolated device time).
+    assert batch.tick(int(t[-1]) + 40_000) == scalar.tick(int(t[-1]) + 40_000)
     more, t2 = script(axes, 500, seed + 10)
     t2 = t2 + t[-1]
     assert np.array_equal(batch.feed_batch(more, t2), one_by_one(scalar, more, t2))
