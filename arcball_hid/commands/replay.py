@@ -154,12 +154,17 @@ def _number_words(values: np.ndarray) -> list[np.ndarray]:
 
 
 def _text(columns: list) -> str:
-    """Rows of uint32 words (each column an array or one constant word) as ASCII text, NULs dropped."""
+    """Rows of uint32 words (each column an array or one constant word) as ASCII text, NULs dropped.
+
+    The matrix is filled column by column as rows of its transpose (contiguous
+    writes; filling the columns of a row-major matrix was 4x slower), then
+    written out row-major by ``tobytes`` of the transposed view.
+    """
     n = max(len(c) for c in columns if isinstance(c, np.ndarray))
-    matrix = np.empty((n, len(columns)), dtype=np.uint32)
+    matrix = np.empty((len(columns), n), dtype=np.uint32)
     for j, column in enumerate(columns):
-        matrix[:, j] = column
-    return matrix.tobytes().translate(None, b"\0").decode("ascii")
+        matrix[j] = column
+    return matrix.T.tobytes().translate(None, b"\0").decode("ascii")
 
 
 def q_lines(t_us: np.ndarray, device: int, q: np.ndarray) -> str:
@@ -171,7 +176,8 @@ def q_lines(t_us: np.ndarray, device: int, q: np.ndarray) -> str:
     if not n:
         return ""
     t_us = np.asarray(t_us, dtype=np.int64)
-    scaled = np.rint(np.asarray(q, dtype=np.float64) * 10.0 ** Q_DECIMALS).astype(np.int64)
+    # Components as rows (4, n): every column operation below runs on contiguous memory.
+    scaled = np.rint(np.ascontiguousarray(np.asarray(q, dtype=np.float64).T) * 10.0 ** Q_DECIMALS).astype(np.int64)
     mag = np.abs(scaled)
     units = mag // 10 ** Q_DECIMALS  # unit quaternion: 0 or 1
     fraction = mag - units * 10 ** Q_DECIMALS
@@ -185,8 +191,8 @@ def q_lines(t_us: np.ndarray, device: int, q: np.ndarray) -> str:
     columns = [*_words('{"t":'), *_number_words(t_us // 1_000_000), _DOT2[hundreds],
                _DIGITS4[micro - hundreds * 10_000], *_words(f',"device":{device},"q":')]
     for k in range(4):
-        columns += [_HEADS["[" if k == 0 else ","][head[:, k]], _DIGITS4[high[:, k]], _DIGITS4[middle[:, k]],
-                    _DIGITS4[low[:, k]]]
+        columns += [_HEADS["[" if k == 0 else ","][head[k]], _DIGITS4[high[k]], _DIGITS4[middle[k]],
+                    _DIGITS4[low[k]]]
     columns += _words("]}\n")
     return _text(columns)
 
