@@ -256,3 +256,32 @@ def test_device_option_and_record_duration(tmp_path, capsys):
     assert code == 0
     rec = Recording.parse(out)  # stopped by the clock mid-stream: still a complete, readable file
     assert rec.infos[0].name == "QEMU usb-tablet" and rec.warnings == []
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 10**9), st.binary(min_size=1, max_size=9)),
+                min_size=1, max_size=120), st.booleans())
+def test_fast_reader_equals_the_line_parser_in_runs_and_interleaved(rows, crlf):
+    """E: lines of one length in consecutive runs (read as a strided view of the file) and
+    interleaved with other lengths, comments and torn lines (read with an index matrix): the
+    same events as parsing every line on its own."""
+    from arcball_hid.hidspec.recording import _parse_event
+
+    lines, want = ["R: 3 05 01 09", "N: x", "I: 3 1 2"], []
+    for kind, t, data in rows:
+        if kind == 3:
+            lines.append("# a comment between events")
+            continue
+        width = 6 if kind else 4  # hid-recorder's %06d, and a shorter time some tools write
+        text = f"E: {t // 10**6:0{width}d}.{t % 10**6:06d} {len(data)} {data.hex(' ')}"
+        if kind == 2 and len(data) > 1:
+            lines.append(text[:-1])  # torn: skipped with a warning
+            continue
+        lines.append(text)
+        want.append((t, data))
+    text = ("\r\n" if crlf else "\n").join(lines) + "\n"
+    rec = Recording.from_text(text)
+    got = [(r.t_us, r.data) for r in rec.packed.reports()]
+    assert got == want
+    assert got == [_parse_event(line[3:].strip()) for line in lines if line.startswith("E:")
+                   and not isinstance(_parse_event(line[3:].strip()), str)]

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import TextIO
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from arcball_hid.errors import DescriptorError, RecordingError
 from arcball_hid.hidspec import usages as hut
@@ -207,7 +208,7 @@ class _Reader:
         base = 0
         if len(lines):
             line_lengths = lengths[lines]
-            for length in np.unique(line_lengths):
+            for length in np.flatnonzero(np.bincount(line_lengths)):  # the distinct lengths, ascending
                 group = lines[line_lengths == length]
                 parsed = self._parse_group(group, starts, int(length))
                 if parsed is None:
@@ -247,7 +248,14 @@ class _Reader:
         oks, times, datas = [], [], []
         columns = np.arange(length)
         for at in range(0, len(group), self.GROUP_CHUNK):
-            mat = self.raw[starts[group[at:at + self.GROUP_CHUNK]][:, None] + columns]
+            firsts = starts[group[at:at + self.GROUP_CHUNK]]
+            if len(firsts) > 1 and (np.diff(firsts) == length + 1).all():
+                # Consecutive lines (the usual file: one report layout, times of one width):
+                # the matrix is a strided view of the file, no index matrix, no copy.
+                mat = as_strided(self.raw[firsts[0]:], shape=(len(firsts), length), strides=(length + 1, 1),
+                                 writeable=False)
+            else:
+                mat = self.raw[firsts[:, None] + columns]
             # Spaces and the dot where the first line has them; every other byte is checked
             # as a digit or a hex digit below (a space there fails those checks).
             ok = (mat[:, spaces] == 32).all(axis=1) & (mat[:, dot] == 46)
@@ -262,10 +270,13 @@ class _Reader:
             count, good_count = number(int(spaces[1]) + 1, int(spaces[2]))
             hi = _HEX_LUT[mat[:, hex0::3]]
             lo = _HEX_LUT[mat[:, hex0 + 1::3]]
-            ok &= good_sec & good_usec & good_count & (count == nbytes) & (hi != 255).all(axis=1) & (lo != 255).all(axis=1)
+            ok &= good_sec & good_usec & good_count & (count == nbytes) & ((hi | lo) < 16).all(axis=1)
             oks.append(ok)
-            times.append((sec * 1_000_000 + usec)[ok])
-            datas.append(((hi << 4) | lo)[ok])
+            t_us, data = sec * 1_000_000 + usec, (hi << 4) | lo
+            if not ok.all():
+                t_us, data = t_us[ok], data[ok]
+            times.append(t_us)
+            datas.append(data)
         return np.concatenate(oks), np.concatenate(times), np.concatenate(datas)
 
     def _line(self, starts: np.ndarray, ends: np.ndarray, i: int) -> str:
