@@ -42,7 +42,7 @@ from arcball_hid import arcball
 from arcball_hid.clutch import BEGIN, END, Clutch
 from arcball_hid.config import PointerSettings
 from arcball_hid.coords import Counts, Cursor, SensorFrame
-from arcball_hid.filters import PositionFilter
+from arcball_hid.filters import OneEuroFilter, PositionFilter
 from arcball_hid.reports import AxisInfo, Orientation, PointerReport
 from arcball_hid.tracker import Tracker, tablet_counts_per_radius
 
@@ -357,11 +357,13 @@ class Pipeline:
         How: the integer sums and the sensor frame are vectorized (numpy
         cumsums); the dead band, settle rule, 1-euro filter and clutch, each
         step depending on the last, run as one tight loop with the state in
-        locals, which only notes the cursor of each row; the Arcball then turns
-        each drag session's cursors into orientations at once
-        (``Arcball.drag_batch``, bit-identical to ``drag``), and the rows
-        between sessions keep the orientation the last session ended with.
-        Encoder boxes and pending loss estimates go row by row through ``feed``.
+        plain locals (handed to ``_batch_event`` as a tuple, in
+        ``_batch_state``'s order, when a drag begins or ends), which only notes
+        the cursor of each row; the Arcball then turns each drag session's
+        cursors into orientations at once (``Arcball.drag_batch``, bit-identical
+        to ``drag``), and the rows between sessions keep the orientation the
+        last session ended with.  Encoder boxes and pending loss estimates go
+        row by row through ``feed``.
         """
         t_us = np.asarray(t_us, dtype=np.int64)
         n = len(t_us)
@@ -384,27 +386,28 @@ class Pipeline:
         masks = [0] * m if masks is None else np.asarray(masks)[rows].astype(np.uint64).tolist()
         self.counters["reports"] += m
 
-        ball, filt, clutch, frame, fs = self.arcball, self.filter, self.clutch, self.frame, self.settings.filter
+        filt, clutch, frame, euro = self.filter, self.clutch, self.frame, self.filter.euro
         toggle = self.settings.constraint.toggle_button
         toggle_bit = 1 << (toggle - 1) if toggle else 0
         button_mode = clutch.mode == "button"
         drag_bits = sum(1 << (b - 1) for b in clutch.buttons if b > 0)
         rest_us, start_counts = clutch.rest_us, clutch.start_counts
-        band = filt.band
-        band_w, follow, settle, enabled = band.band, band.follow_us, filt.settle_us, fs.enabled
-        euro = filt.euro
+        band_w, follow, settle, enabled = filt.band.band, filt.band.follow_us, filt.settle_us, self.settings.filter.enabled
+        still_at_change = settle <= 0  # "t - t_raw >= settle" on a row whose counts changed (t_raw = t)
         two_pi = 2.0 * math.pi
+        mincut = beta = two_pi_dcut = 0.0
         if enabled:
             mincut, beta = euro.min_cutoff_hz, euro.beta
             two_pi_dcut = two_pi * euro.d_cutoff_hz  # (two_pi * dcut) * dt: the scalar filter's order
-        scale, y_scale = frame.counts_per_radius, frame.y_counts_per_radius
+        scale, y_scale = float(frame.counts_per_radius), float(frame.y_counts_per_radius)
         rotate = frame.quarter_turns is None
         ca = sa = 0.0
         if rotate:
             angle = math.radians(frame.rotation_deg)
             ca, sa = math.cos(angle), math.sin(angle)
         hypot = math.hypot
-        steps: dict[int, tuple[float, float]] = {}  # t - t_prev (us) -> (dt s, the 1-euro's speed alpha)
+        last_step = 0  # the 1-euro's last time step (us); dt (s) and its speed alpha ad go with it
+        dt = ad = 0.0
         tuples: dict[int, tuple[int, ...]] = {}
         place = self._needs_place
         buttons = self._buttons
@@ -414,49 +417,8 @@ class Pipeline:
         cur_y = [0.0] * m
         run = 0  # first row of the run in progress: a drag session, or rows between sessions
 
-        # The filter's and clutch's state, in locals (written back by store()).
-        def load():
-            nonlocal rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped
-            nonlocal et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy
-            rx, ry = filt.raw
-            bx, by = band.x, band.y
-            bsx, bsy, btx, bty = band.sx, band.sy, band.tx, band.ty
-            hx, hy = filt.held
-            gx, gy = frame.to_cursor(filt.held)
-            ocx, ocy = filt.out
-            t_raw, t_held, snapped = filt._t_raw, filt._t_held, filt._snapped
-            if enabled:
-                et, ex, ey, edx, edy = euro._t, euro._x, euro._y, euro._dx, euro._dy
-            dragging, t_motion = clutch.dragging, clutch._t_motion
-            rest_x, rest_y = self._rest
-            ox, oy = frame.orient(Counts(self.tracker.origin_x, self.tracker.origin_y))
-
-        def store():
-            filt.raw = Counts(rx, ry)
-            band.x, band.y = bx, by
-            band.sx, band.sy, band.tx, band.ty = bsx, bsy, btx, bty
-            filt.held = Counts(hx, hy)
-            filt.out = Cursor(ocx, ocy)
-            filt._t_raw, filt._t_held, filt._snapped = t_raw, t_held, snapped
-            if enabled:
-                euro._t, euro._x, euro._y, euro._dx, euro._dy = et, ex, ey, edx, edy
-            clutch.dragging, clutch._t_motion = dragging, t_motion
-            self._rest = Counts(rest_x, rest_y)
-
-        def close_run(k: int) -> None:
-            """Orientations of rows run..k-1: the session's drags, or the orientation between sessions."""
-            if k <= run:
-                return
-            if dragging:
-                q_rows[run:k] = ball.drag_batch(np.array([cur_x[run:k], cur_y[run:k]]).T)
-            else:
-                q_rows[run:k] = ball.orientation
-
-        rx = ry = bx = by = bsx = bsy = btx = bty = hx = hy = t_raw = t_held = et = 0
-        gx = gy = ex = ey = edx = edy = ocx = ocy = 0.0
-        rest_x = rest_y = ox = oy = t_motion = 0
-        snapped = dragging = False
-        load()
+        (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy) = self._batch_state()
         k = -1
         for t, mask, cx, cy in zip(times, masks, cxs, cys):
             k += 1
@@ -471,18 +433,20 @@ class Pipeline:
             cx -= ox
             cy -= oy
             if place and self._needs_place:
-                self._needs_place = False
-                store()
-                filt.reset(Counts(cx, cy), t)
-                self._rest = Counts(cx, cy)
-                load()
+                (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy) = self._batch_event(
+                    "place", t, buttons, Counts(cx, cy), Counts(cx, cy), (0, 0),
+                    (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y))
             # ---- PositionFilter.feed, inlined (same operations in the same order)
             before_x, before_y = rx, ry
-            held_bx, held_by = hx, hy
+            moved = False  # the held (dead-banded) position changed: what the clutch calls motion
             if cx != rx or cy != ry:
                 rx, ry = cx, cy
                 t_raw = t
-            still = t - t_raw >= settle
+                still = still_at_change
+            else:
+                still = t - t_raw >= settle
             d = rx - bx
             if d:
                 if d > 0:
@@ -502,8 +466,9 @@ class Pipeline:
             if bx != hx or by != hy:
                 hx, hy = bx, by
                 t_held = t
-                gx = float(hx) / scale  # frame.to_cursor(held)
-                gy = float(hy) / y_scale
+                moved = True
+                gx = hx / scale  # frame.to_cursor(held): int / float converts the int exactly as float() does
+                gy = hy / y_scale
                 if rotate:
                     gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
             if not enabled or (still and hx == rx and hy == ry) or t - t_held >= settle:
@@ -516,12 +481,10 @@ class Pipeline:
                 snapped = False
                 step = t - et
                 if step > 0:
-                    try:
-                        dt, ad = steps[step]
-                    except KeyError:
+                    if step != last_step:  # steady report rates repeat the same few steps
+                        last_step = step
                         dt = step * 1e-6
                         ad = 1.0 / (1.0 + 1.0 / (two_pi_dcut * dt))
-                        steps[step] = (dt, ad)
                     et = t
                     edx += ad * ((gx - ex) / dt - edx)
                     edy += ad * ((gy - ey) / dt - edy)
@@ -532,47 +495,43 @@ class Pipeline:
             # ---- Clutch.update, inlined
             if button_mode:
                 if mask & drag_bits:
-                    if not dragging:
-                        close_run(k)
-                        run = k
-                        dragging = True
-                        store()
-                        self._begin(t, buttons, Counts(before_x, before_y))
-                        self._press(Counts(before_x, before_y), Counts(cx, cy), t)
-                        load()
+                    event = None if dragging else BEGIN
                 elif dragging:
-                    close_run(k)
-                    run = k
-                    dragging = False
-                    self._ended(t, Counts(before_x, before_y), store, load, int(tx[k]), int(ty[k]))
-                    load()
+                    event = END
                 else:
                     rest_x, rest_y = hx, hy
                     continue
             elif dragging:
-                if hx != held_bx or hy != held_by:
+                event = None
+                if moved:
                     t_motion = t
                 elif t - t_motion >= rest_us:
-                    close_run(k)
-                    run = k
-                    dragging = False
-                    self._ended(t, Counts(before_x, before_y), store, load, int(tx[k]), int(ty[k]))
-                    load()
-                    continue
+                    event = END
             elif max(abs(hx - rest_x), abs(hy - rest_y)) >= start_counts:
-                close_run(k)
-                run = k
-                dragging = True
+                event = BEGIN
                 t_motion = t
-                store()
-                self._begin(t, buttons, Counts(before_x, before_y))
-                load()
             else:
                 continue
+            if event is not None:
+                # The rows before this one close their run; this row begins the next.
+                if k > run:
+                    q_rows[run:k] = (self._drags(cur_x[run:k], cur_y[run:k]) if dragging
+                                     else self.arcball.orientation)
+                run = k
+                dragging = event == BEGIN
+                (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy) = self._batch_event(
+                    event, t, buttons, Counts(before_x, before_y), Counts(cx, cy), (int(tx[k]), int(ty[k])),
+                    (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y))
+                if not dragging:
+                    continue
             cur_x[k] = ocx
             cur_y[k] = ocy
-        close_run(m)
-        store()
+        if m > run:
+            q_rows[run:m] = self._drags(cur_x[run:m], cur_y[run:m]) if dragging else self.arcball.orientation
+        self._set_batch_state((rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                               et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y))
         if m:
             filt._t_report = max(filt._t_report, int(t_us[rows].max()))
         self._buttons = buttons
@@ -588,13 +547,60 @@ class Pipeline:
             self._publish(times[-1])
         return out
 
-    def _ended(self, t: int, before: Counts, store, load, total_x: int, total_y: int) -> None:
-        """A drag session ended at row time ``t`` inside ``feed_batch`` (state stored, then reloaded)."""
-        store()
-        self._end(t, before)
-        if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
-            # recenter() took the batch's final totals: the center is this row's.
-            self.tracker.origin_x, self.tracker.origin_y = total_x, total_y
+    def _drags(self, xs: list[float], ys: list[float]) -> np.ndarray:
+        """The orientations of a drag session's cursors (Arcball.drag_batch, bit-identical to drag)."""
+        return self.arcball.drag_batch(np.array([xs, ys]).T)
+
+    # feed_batch's loop state, as a tuple (this order) at the events that call the scalar methods:
+    # raw x, y; dead band x, y, sx, sy, tx, ty; held x, y; held's cursor x, y; filter output x, y;
+    # filter _t_raw, _t_held, _snapped; 1-euro _t, _x, _y, _dx, _dy; clutch dragging, _t_motion;
+    # _rest x, y; and (loaded only) the tracker origin in the sphere frame.
+
+    def _batch_state(self) -> tuple:
+        """The pipeline's filter, clutch and rest state as feed_batch's loop tuple."""
+        filt, band, euro, clutch = self.filter, self.filter.band, self.filter.euro, self.clutch
+        euro_state = ((euro._t, euro._x, euro._y, euro._dx, euro._dy) if isinstance(euro, OneEuroFilter)
+                      else (0, 0.0, 0.0, 0.0, 0.0))
+        origin = self.frame.orient(Counts(self.tracker.origin_x, self.tracker.origin_y))
+        return (*filt.raw, band.x, band.y, band.sx, band.sy, band.tx, band.ty, *filt.held,
+                *self.frame.to_cursor(filt.held), *filt.out, filt._t_raw, filt._t_held, filt._snapped,
+                *euro_state, clutch.dragging, clutch._t_motion, *self._rest, *origin)
+
+    def _set_batch_state(self, state: tuple) -> None:
+        """Write feed_batch's loop tuple (without the origin) back into the pipeline's parts."""
+        (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, _gx, _gy, ocx, ocy, t_raw, t_held, snapped,
+         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y) = state
+        filt, band, euro, clutch = self.filter, self.filter.band, self.filter.euro, self.clutch
+        filt.raw = Counts(rx, ry)
+        band.x, band.y, band.sx, band.sy, band.tx, band.ty = bx, by, bsx, bsy, btx, bty
+        filt.held = Counts(hx, hy)
+        filt.out = Cursor(ocx, ocy)
+        filt._t_raw, filt._t_held, filt._snapped = t_raw, t_held, snapped
+        if isinstance(euro, OneEuroFilter):
+            euro._t, euro._x, euro._y, euro._dx, euro._dy = et, ex, ey, edx, edy
+        clutch.dragging, clutch._t_motion = dragging, t_motion
+        self._rest = Counts(rest_x, rest_y)
+
+    def _batch_event(self, event: str, t: int, buttons: tuple[int, ...], before: Counts, counts: Counts,
+                     totals: tuple[int, int], state: tuple) -> tuple:
+        """A tablet's first report ("place"), or a drag's BEGIN or END, at row time ``t`` of
+        feed_batch: the loop state goes into the parts, the scalar methods do what ``feed``
+        does, and the new loop state comes back."""
+        self._set_batch_state(state)
+        if event == "place":
+            self._needs_place = False
+            self.filter.reset(counts, t)
+            self._rest = counts
+        elif event == BEGIN:
+            self._begin(t, buttons, before)
+            if self.clutch.mode == "button":
+                self._press(before, counts, t)
+        else:
+            self._end(t, before)
+            if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
+                # recenter() took the batch's final totals: the center is this row's.
+                self.tracker.origin_x, self.tracker.origin_y = totals
+        return self._batch_state()
 
     def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
                    masks: list[int], out: np.ndarray) -> np.ndarray:

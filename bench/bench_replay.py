@@ -9,8 +9,13 @@ the same run:
 * peers: a plain read of the file (read + split into lines), and hid-tools
   reading the same file (its line parser and ``HidField.get_values`` on a
   sample of the reports, extrapolated);
+* the scalar path: ``PointerDecoder.decode`` + ``Pipeline.feed`` per report
+  (what the daemon does) on a sample, also checking that ``feed_batch`` gives
+  the same orientations bit for bit;
 * ours: ``arcball-hid replay`` end to end (parse, decode, pipeline, JSON to
-  /dev/null), with ``--final`` and ``--events``, and each stage on its own.
+  /dev/null), with ``--final`` and ``--events``, and each stage on its own
+  (the pipeline and the JSON in replay's chunks; the share of
+  ``Arcball.drag_batch`` inside ``feed_batch``).
 
 Prints reports/s and the ratio to each peer.  Goal (issue 4): > 500,000
 reports/s end to end.
@@ -32,7 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from arcball_hid.commands.replay import replay  # noqa: E402
+from arcball_hid.arcball import Arcball  # noqa: E402
+from arcball_hid.commands.replay import CHUNK, device_settings, q_lines, replay  # noqa: E402
 from arcball_hid.config import load_config  # noqa: E402
 from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
 from arcball_hid.hidspec.recording import Recording, RecordingWriter  # noqa: E402
@@ -105,10 +111,37 @@ def hid_tools_rate(path: Path, sample: int) -> float:
     return len(lines) / timed(run)
 
 
+def scalar_rate(rec: Recording, decoder_descriptor: bytes, name: str, settings, columns: dict, t_us: np.ndarray,
+                sample: int) -> tuple[float, bool]:
+    """The scalar path on the first ``sample`` reports: ``PointerDecoder.decode`` + ``Pipeline.feed``
+    per report (what the daemon does), and whether feed_batch gives the same orientations bit for bit."""
+    raws = [r for r in rec.packed.reports()][:sample]
+    decoder = PointerDecoder(decoder_descriptor)
+    pipe = Pipeline(name, decoder.axes, settings)
+    want = np.empty((len(raws), 4))
+
+    def run():
+        for i, raw in enumerate(raws):
+            report = decoder.decode(raw)
+            if report is not None:
+                pipe.feed(report)
+            want[i] = pipe.orientation.q
+
+    seconds = timed(run)
+    got = Pipeline(name, decoder.axes, settings).feed_batch({k: v[:sample] for k, v in columns.items()}, t_us[:sample])
+    return len(raws) / seconds, bool(np.array_equal(got, want))
+
+
+def chunked(fn, n: int) -> None:
+    for start in range(0, n, CHUNK):
+        fn(start, min(n, start + CHUNK))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--reports", type=int, default=1_000_000)
     parser.add_argument("--hid-tools-sample", type=int, default=20_000)
+    parser.add_argument("--scalar-sample", type=int, default=50_000, help="reports for the feed-per-report peer")
     args = parser.parse_args()
     n = args.reports
     descriptor = load_hex(ROOT / "tests" / "data" / "hid" / "descriptors" / "elecom-huge-trackball.hex")
@@ -124,7 +157,7 @@ def main() -> None:
 
         devnull = open(os.devnull, "w")
         err = io.StringIO()
-        full = timed(lambda: replay(path, devnull, err, progress=False), 2)
+        full = timed(lambda: replay(path, devnull, err, progress=False), 3)
         final = timed(lambda: replay(path, devnull, err, final=True, progress=False), 2)
         events = timed(lambda: replay(path, devnull, err, events=True, progress=False), 2)
 
@@ -135,22 +168,52 @@ def main() -> None:
         decode = timed(lambda: decoder.decode_packed(packed.flat, packed.starts, packed.lengths), 2)
         columns = decoder.decode_packed(packed.flat, packed.starts, packed.lengths)
         config = load_config(None)
-        from arcball_hid.commands.replay import device_settings
-
         name, settings = device_settings(config, rec.infos[0], path)
-        pipe = timed(lambda: Pipeline(name, decoder.axes, settings).feed_batch(columns, packed.t_us), 1)
+        t_us = packed.t_us
+        qs: list[np.ndarray] = []
+
+        # The stages as replay runs them: chunks of CHUNK rows (one million rows in one call
+        # are slower: the loop's lists outgrow the caches).
+        def feed_all():
+            pipe = Pipeline(name, decoder.axes, settings)
+            qs.clear()
+            chunked(lambda a, b: qs.append(pipe.feed_batch({k: v[a:b] for k, v in columns.items()}, t_us[a:b])), n)
+
+        drag_seconds = [0.0]
+        real_drag_batch = Arcball.drag_batch
+
+        def timed_drag_batch(self, xy):
+            t = time.perf_counter()
+            try:
+                return real_drag_batch(self, xy)
+            finally:
+                drag_seconds[0] += time.perf_counter() - t
+
+        pipe = timed(feed_all, 2)
+        Arcball.drag_batch = timed_drag_batch
+        try:
+            feed_all()
+        finally:
+            Arcball.drag_batch = real_drag_batch
+        q = np.concatenate(qs)
+        text = timed(lambda: chunked(lambda a, b: q_lines(t_us[a:b], 0, q[a:b]), n), 2)
+        scalar, same = scalar_rate(rec, descriptor, name, settings, columns, t_us, min(args.scalar_sample, n))
 
     rate = lambda s: n / s  # noqa: E731
     print(f"\npeers (same run, same file)")
     print(f"  plain read + split lines      {rate(plain):>12,.0f} lines/s")
     print(f"  hid-tools parse + get_values  {ht:>12,.0f} reports/s  (sample of {min(args.hid_tools_sample, n)})")
+    print(f"  decode + Pipeline.feed        {scalar:>12,.0f} reports/s  (per report, as the daemon; sample of "
+          f"{min(args.scalar_sample, n)}; feed_batch gives the same q bit for bit: {'yes' if same else 'NO'})")
     print(f"\narcball-hid replay, end to end (parse, decode, pipeline, JSON)")
     for label, s in (("q per report", full), ("--final", final), ("--events", events)):
         print(f"  {label:<28}  {rate(s):>12,.0f} reports/s  {s:6.2f} s   x{rate(s) / ht:6.1f} hid-tools   "
               f"{rate(s) / rate(plain):5.2f} of plain read")
-    print(f"\nstages")
-    for label, s in (("Recording.parse", parse), ("decode_packed", decode), ("Pipeline.feed_batch", pipe)):
-        print(f"  {label:<28}  {rate(s):>12,.0f} reports/s  {s:6.2f} s")
+    print(f"\nstages (chunks of {CHUNK} rows, as replay runs them)")
+    for label, s in (("Recording.parse", parse), ("decode_packed", decode), ("Pipeline.feed_batch", pipe),
+                     ("  of which Arcball.drag_batch", drag_seconds[0]), ("q_lines (JSON text)", text)):
+        print(f"  {label:<28}  {rate(s):>12,.0f} reports/s  {s:6.2f} s  {s / n * 1e6:6.3f} us/report")
+    print(f"  feed_batch vs feed per report  x{rate(pipe) / scalar:.1f}")
     goal = rate(full) > 500_000
     print(f"\ngoal > 500,000 reports/s end to end (q per report): {'met' if goal else 'NOT met'}")
 
