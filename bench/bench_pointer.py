@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_pointer.py            # the full set (a minute or two)
     .venv/bin/python bench/bench_pointer.py --quick    # a smaller set for a smoke run
+    .venv/bin/python bench/bench_pointer.py --only cpu # one section (accuracy, rest, lag, flick, loops, cpu)
 
 Each run builds a simulated trackball (``firmware_sim``: relative deltas or 16-bit
 wrapping absolute counters) that plays a seeded gesture through a fault
@@ -376,7 +377,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="fewer rates and profiles (smoke run)")
     parser.add_argument("--rest-seconds", type=float, default=60.0, help="duration of the rest-jitter case")
     parser.add_argument("--markdown", metavar="FILE", help="also write the tables to FILE")
+    parser.add_argument("--only", metavar="SECTIONS", default="",
+                        help="comma-separated sections to run (accuracy, rest, lag, flick, loops, cpu); default all")
     args = parser.parse_args(argv)
+    only = {x.strip() for x in args.only.split(",") if x.strip()}
+    unknown = only - {"accuracy", "rest", "lag", "flick", "loops", "cpu"}
+    if unknown:
+        parser.error(f"unknown section(s) {sorted(unknown)}")
+    wanted = lambda name: not only or name in only  # noqa: E731
     sample = Firmware(Trackball(absolute=True), gestures.make("rest", 1000, duration_s=0.01)).stream()
     frame_bytes = max(len(c) for c in sample.split(b"\x00")[2:] if c) + 1
     all_profiles = profiles(frame_bytes)
@@ -385,18 +393,14 @@ def main(argv: list[str] | None = None) -> int:
     sections = {}
     print(f"# frame {frame_bytes} bytes: bit error rate 1e-4 -> {all_profiles['moderate']['corrupt']:.4f} of frames",
           flush=True)
-    print("## accuracy", flush=True)
-    sections["accuracy"], _ = accuracy(rates, all_profiles, args.quick)
-    print("## rest jitter", flush=True)
-    sections["rest"] = rest_jitter(10.0 if args.quick else args.rest_seconds)
-    print("## filter lag", flush=True)
-    sections["lag"] = filter_lag()
-    print("## flick", flush=True)
-    sections["flick"] = flick()
-    print("## closed loops", flush=True)
-    sections["loops"] = closed_loops(all_profiles)
-    print("## cpu", flush=True)
-    sections["cpu"] = cpu()
+    steps = (("accuracy", "accuracy", lambda: accuracy(rates, all_profiles, args.quick)[0]),
+             ("rest", "rest jitter", lambda: rest_jitter(10.0 if args.quick else args.rest_seconds)),
+             ("lag", "filter lag", filter_lag), ("flick", "flick", flick),
+             ("loops", "closed loops", lambda: closed_loops(all_profiles)), ("cpu", "cpu", cpu))
+    for name, title, step in steps:
+        if wanted(name):
+            print(f"## {title}", flush=True)
+            sections[name] = step()
     print(f"# total {time.perf_counter() - started:.0f} s", flush=True)
     if args.markdown:
         Path(args.markdown).write_text("\n\n".join("\n".join(v) for v in sections.values()) + "\n")
