@@ -3,8 +3,13 @@
 One ``DeviceRunner`` per configured device, each with its own source, decoder,
 pipeline (so its own Arcball) and name.  The flow of one report::
 
-    source.events()  ->  RawReport  ->  PointerDecoder.decode()  ->  PointerReport
-                     ->  Pipeline.feed()  ->  Orientation  ->  Server.publish()  (+ state file)
+    source read  ->  [RawReport, ...]  ->  PointerDecoder.decode()  ->  PointerReport
+                 ->  Pipeline.feed()  ->  Orientation  ->  Server.publish_batch()  (+ state file)
+
+The reports of one device read go through as one batch, inside the source's
+read callback when the source can push (``Source.deliver_to``: serial, sim),
+else as ``source.events()`` yields them; either way each subscriber gets one
+socket write per read.
 
 Rules:
 
@@ -175,7 +180,7 @@ class DeviceRunner:
             try:
                 async for event in self.source.events():
                     if isinstance(event, RawReport):
-                        self._on_report(event)
+                        self._on_reports([event])
                     elif isinstance(event, Connected):
                         self._on_connected(event)
                     elif isinstance(event, Disconnected):
@@ -213,6 +218,10 @@ class DeviceRunner:
         )
         if self._tick_task is None or self._tick_task.done():
             self._tick_task = asyncio.get_running_loop().create_task(self._tick_loop(), name=f"tick:{self.name}")
+        # The fast path: reports straight from the source's read callback (no task switch per
+        # read); sources that cannot push keep yielding them from events().
+        if self.source is not None:
+            self.source.deliver_to(self._push)
 
     def _on_disconnected(self, event: Disconnected) -> None:
         was = self.state
@@ -223,24 +232,42 @@ class DeviceRunner:
         elif was != "disconnected":
             log.warning("device=%s disconnected reason=%r", self.name, event.reason)
 
-    def _on_report(self, raw: RawReport) -> None:
-        self.counters["reports"] += 1
-        self._last_t_us = raw.t_us
+    def _push(self, raws: list[RawReport]) -> None:
+        """The source's push sink: runs in its read callback, so nothing may escape from here."""
+        try:
+            self._on_reports(raws)
+        except Exception:  # a bug in a stage: log it, skip these reports, keep the device
+            self.counters["errors"] += 1
+            log.exception("device=%s failed on %d report(s); skipped", self.name, len(raws))
+
+    def _on_reports(self, raws: list[RawReport]) -> None:
+        """The hot path, once per device read: decode and feed each report, publish all at once."""
+        counters = self.counters
+        counters["reports"] += len(raws)
+        self._last_t_us = raws[-1].t_us
         self._last_host_ns = time.monotonic_ns()
-        if self.pipeline is None:
+        pipeline, decoder = self.pipeline, self.decoder
+        if pipeline is None:
             return
         lost = self._source_lost()
         if lost > self._lost_seen:
-            self.pipeline.note_losses(lost - self._lost_seen)
+            pipeline.note_losses(lost - self._lost_seen)
             self._lost_seen = lost
-        report = self.decoder.decode(raw)
-        if report is None:
-            self.counters["undecoded"] += 1
-            return
-        self.counters["decoded"] += 1
-        o = self.pipeline.feed(report)
-        if o is not None:
-            self._publish(o)
+        out = []
+        for raw in raws:
+            report = decoder.decode(raw)
+            if report is None:
+                counters["undecoded"] += 1
+                continue
+            counters["decoded"] += 1
+            o = pipeline.feed(report)
+            if o is not None:
+                out.append(o)
+        if out:
+            last = self.orientation = out[-1]
+            counters["published"] += len(out)
+            self.daemon.server.publish_batch(out)
+            self.daemon.state.update(self.name, last.q)
 
     def _source_lost(self) -> int:
         return int(self.source.counters.get("lost", 0)) if self.source is not None else 0

@@ -21,8 +21,10 @@ What it does, and the rules it keeps:
   client that writes requests and never reads replies cannot grow our buffers.
 * A subscriber may ask for a maximum rate (Hz); messages in between are
   conflated the same way, per device.
-* Broadcast lines are written once per event-loop iteration per client (one
-  ``write`` for the whole batch), which keeps syscalls down at 8 kHz input.
+* Broadcast lines are written once per batch per client (one ``write``):
+  ``publish_batch`` (the device path, once per device read) writes at once,
+  ``publish`` (set, reset, ticks) on the next loop iteration.  That keeps
+  syscalls down at 8 kHz input and adds no loop iteration at 1 kHz.
 * The results of ``set`` and ``reset`` are published like any other update,
   so every subscriber sees the jump; the requester also gets a direct reply.
 
@@ -41,7 +43,7 @@ import os
 import socket
 import stat
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -397,28 +399,53 @@ class Server:
 
     # -- the stream -------------------------------------------------------------
     def publish(self, orientation: Orientation) -> int:
-        """Broadcast one orientation to its subscribers.  Returns its seq.  Never blocks."""
+        """Broadcast one orientation to its subscribers.  Returns its seq.  Never blocks.
+
+        The lines are written on the next loop iteration, together with whatever
+        else is published in this one (``set``/``reset`` replies go out first).
+        """
+        seq = self._offer(orientation)
+        if self._dirty and not self._flush_scheduled:
+            self._flush_scheduled = True
+            asyncio.get_running_loop().call_soon(self._flush_soon)
+        return seq
+
+    def publish_batch(self, orientations: Sequence[Orientation]) -> None:
+        """Broadcast ``orientations`` in order and write them now: one write per subscriber.
+
+        The device path calls it once per read of the device (one report at
+        1 kHz, several at 8 kHz), so a report reaches the sockets in the same
+        loop callback that read it.  Never blocks: ``transport.write`` sends at
+        once when the client's buffer is empty and buffers (bounded, see
+        ``pause_writing``) otherwise.
+        """
+        for orientation in orientations:
+            self._offer(orientation)
+        self._flush_all()
+
+    def _offer(self, orientation: Orientation) -> int:
+        """Number, encode (once, for everyone) and offer one orientation to each subscriber."""
         device = orientation.device
         seq = self.seq.get(device, 0) + 1
         self.seq[device] = seq
         self.counters["published"] += 1
         line = wire.encode_orientation(orientation, seq)
         now = self._clock_ns()
-        queued = False
+        dirty = self._dirty
         for session in self.sessions:
             if session.wants(device) and session.offer(device, line, now):
-                self._dirty.add(session)
-                queued = True
-        if queued and not self._flush_scheduled:
-            self._flush_scheduled = True
-            asyncio.get_running_loop().call_soon(self._flush_all)
+                dirty.add(session)
         return seq
 
-    def _flush_all(self) -> None:
+    def _flush_soon(self) -> None:
         self._flush_scheduled = False
-        dirty, self._dirty = self._dirty, set()
-        for session in dirty:
-            session.flush()
+        self._flush_all()
+
+    def _flush_all(self) -> None:
+        if self._dirty:
+            dirty, self._dirty = self._dirty, set()
+            for session in dirty:
+                session.flush()
 
     def max_backlog(self) -> int:
         """The largest number of bytes any client has waiting (transport buffer + conflated lines)."""

@@ -131,6 +131,15 @@ class Source(abc.ABC):
             if not self._closed:
                 await asyncio.sleep(self.RECONNECT_DELAY_S)
 
+    def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> bool:
+        """Optional fast path: push this connection's reports to ``sink`` instead of yielding them.
+
+        Call after ``events()`` yielded ``Connected``; ``events()`` then yields only
+        ``Disconnected`` (which ends push delivery).  Returns False when the backend
+        does not push (this default): keep taking reports from ``events()``.
+        """
+        return False
+
     async def close(self) -> None:
         self._closed = True
         if self.connected:

@@ -20,6 +20,17 @@ protocol work.  Call order, driven by ``Source.events()``:
    with a different descriptor (it was replaced or reflashed).
 3. ``_disconnect``: stop watching, close.  Never raises.
 
+Push delivery (the daemon's fast path): after taking ``Connected`` from
+``events()``, a consumer may call ``deliver_to(sink)``.  The reports queued so
+far go to ``sink(list_of_RawReport)`` at once, and from then on every read's
+reports go to it straight from the reader callback, in wire order, with no
+task switch in between (at 1 kHz that saves a loop iteration and a coroutine
+resume per report).  ``events()`` meanwhile waits and still yields
+``Disconnected`` when the connection ends, which also ends push delivery;
+call ``deliver_to`` again after the next ``Connected``.  ``sink`` runs inside
+an event-loop callback: it must not block, and what it raises goes to the
+loop's exception handler (the daemon's sink catches everything itself).
+
 Counters (cumulative over reconnects): the framing counters (frames_ok,
 corrupt, lost, duplicated, reordered, bytes_skipped, resyncs, unsupported,
 oversize, hellos, bytes) plus the base ones.
@@ -29,8 +40,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import time
 from collections import deque
+from collections.abc import Callable
 
 import serial
 
@@ -76,10 +89,12 @@ class SerialSource(Source):
         self._port: serial.Serial | None = None
         self._decoder: Decoder | None = None
         self._encoder = Encoder()
-        self._queue: deque[RawReport] = deque()
+        self._queue: deque[RawReport] = deque(maxlen=MAX_QUEUE)
         self._wakeup: asyncio.Event | None = None
         self._gone: str | None = None
         self._hello: Hello | None = None
+        self._fd = -1
+        self._sink: Callable[[list[RawReport]], None] | None = None
 
     # -- Source hooks ------------------------------------------------------------
     async def _connect(self) -> DeviceInfo:
@@ -92,8 +107,9 @@ class SerialSource(Source):
         self._decoder = Decoder(max_frame=self.max_frame)
         self._queue.clear()
         self._wakeup = asyncio.Event()
-        self._gone, self._hello = None, None
-        loop.add_reader(port.fileno(), self._on_readable)
+        self._gone, self._hello, self._sink = None, None, None
+        self._fd = port.fileno()  # pyserial opened it O_NONBLOCK: os.read never waits
+        loop.add_reader(self._fd, self._on_readable)
         deadline = time.monotonic() + self.hello_timeout
         try:
             while self._hello is None:
@@ -135,7 +151,22 @@ class SerialSource(Source):
         self._queue.clear()
         return reports
 
+    def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> bool:
+        """Push this connection's reports to ``sink`` (see the module docstring); None stops it.
+
+        Call only after ``events()`` yielded ``Connected``.  Returns True (push
+        delivery is supported); the queued reports are handed over before it returns.
+        """
+        self._sink = sink
+        if sink is not None and self._queue:
+            reports = list(self._queue)
+            self._queue.clear()
+            self.counters["reports"] += len(reports)
+            sink(reports)
+        return True
+
     async def _disconnect(self) -> None:
+        self._sink = None
         port, self._port = self._port, None
         if port is None:
             return
@@ -166,37 +197,58 @@ class SerialSource(Source):
                 self._mark_gone(f"write failed: {exc}")
 
     def _on_readable(self) -> None:
-        """add_reader callback: read what is there (never blocks), decode, queue, wake _read."""
-        port, decoder = self._port, self._decoder
-        if port is None or decoder is None:
+        """add_reader callback: read what is there (never blocks), decode, then push or queue."""
+        decoder = self._decoder
+        if self._port is None or decoder is None:
             return
         try:
-            data = port.read(65536)
-        except (serial.SerialException, OSError) as exc:
+            # os.read on pyserial's non-blocking descriptor: Serial.read(timeout=0) would
+            # add a select() and a Timeout object per call for the same bytes.
+            data = os.read(self._fd, 65536)
+        except BlockingIOError:
+            return  # woken for nothing (another reader took it): wait for the next wakeup
+        except OSError as exc:
             self._mark_gone(f"{self.path}: {exc}")
             return
+        if not data:  # readable but empty: the port is gone (what pyserial reports too)
+            self._mark_gone(f"{self.path}: device reports readiness to read but returned no data")
+            return
         decoder.receive_data(data)
+        reports: list[RawReport] = []
+        replaced = False
         for event in decoder.events_received():
-            if isinstance(event, InputReport):
+            if type(event) is InputReport:
                 # Reports before the HELLO are kept: they are delivered right after Connected.
-                if len(self._queue) >= MAX_QUEUE:
-                    self._queue.popleft()
-                    self.counters["dropped_queue"] += 1
-                self._queue.append(RawReport(t_us=event.t_us, data=event.data))
+                reports.append(RawReport(t_us=event.t_us, data=event.data))
             elif isinstance(event, Hello):
                 if self._hello is None:
                     self._hello = event
                 elif event.descriptor != self._hello.descriptor:
                     # Reports after it belong to the new descriptor: reconnect, do not mix them in.
-                    self._mark_gone(f"{self.path}: the device sent a new descriptor")
+                    replaced = True
                     break
+        totals, now = self._totals, decoder.counters
+        counters = self.counters
         for name in COUNTER_NAMES:
-            self.counters[name] = self._totals[name] + decoder.counters[name]
-        if self._wakeup is not None:
+            counters[name] = totals[name] + now[name]
+        if reports:
+            sink = self._sink
+            if sink is not None:
+                counters["reports"] += len(reports)
+                sink(reports)
+            else:
+                overflow = len(self._queue) + len(reports) - MAX_QUEUE
+                if overflow > 0:  # a consumer that stopped reading: the deque keeps the newest
+                    counters["dropped_queue"] += overflow
+                self._queue.extend(reports)
+        if replaced:
+            self._mark_gone(f"{self.path}: the device sent a new descriptor")
+        elif self._wakeup is not None:
             self._wakeup.set()
 
     def _mark_gone(self, reason: str) -> None:
         self._gone = reason
+        self._sink = None  # events() takes over again: it yields Disconnected next
         if self._port is not None:  # stop the callback firing on a dead fd; _disconnect closes it
             with contextlib.suppress(OSError, ValueError, RuntimeError):
                 asyncio.get_running_loop().remove_reader(self._port.fileno())

@@ -21,6 +21,7 @@ injected is in ``.firmware.injected``.
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 
 from arcball_hid.errors import SourceError
 from arcball_hid.framing import COUNTER_NAMES
@@ -80,6 +81,21 @@ class SimSource(Source):
             return await self.serial._read()
         finally:
             self._sync_counters()
+
+    def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> bool:
+        """Push delivery through the serial source (see ``SerialSource.deliver_to``)."""
+        serial = self.serial
+        if serial is None:
+            return False
+        if sink is None:
+            return serial.deliver_to(None)
+
+        def push(reports: list[RawReport]) -> None:
+            self.counters["reports"] += len(reports)
+            self._sync_counters()
+            sink(reports)
+
+        return serial.deliver_to(push)
 
     async def _disconnect(self) -> None:
         if self.serial is not None:
