@@ -25,7 +25,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import site
 import sys
+import sysconfig
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -41,8 +43,14 @@ def _shipped_config_dir() -> Path:
     source tree or editable install, else ``<prefix>/share/arcball-hid`` where a
     wheel puts it (pyproject's data-files)."""
     source_tree = Path(__file__).resolve().parent.parent / "configs"
-    installed = Path(sys.prefix) / "share" / "arcball-hid"
-    return source_tree if source_tree.is_dir() or not installed.is_dir() else installed
+    if source_tree.is_dir():
+        return source_tree
+    # A venv or system install puts data-files under sys.prefix; `pip install --user` under the user base.
+    for base in (sys.prefix, sysconfig.get_path("data"), site.getuserbase()):
+        installed = Path(base) / "share" / "arcball-hid"
+        if installed.is_dir():
+            return installed
+    return source_tree
 
 
 CONFIG_DIR = _shipped_config_dir()
@@ -430,6 +438,18 @@ def load_config(path: str | os.PathLike[str] | None = None) -> Config:
     return config_from_dict(_read_toml(path), str(path))
 
 
+def _check_url(url: str, path: str, key: str) -> None:
+    """A malformed device URL is a config error (exit 2), not a device that never
+    opens: build the source (which parses the URL and opens nothing) and discard it."""
+    from arcball_hid.errors import SourceError
+    from arcball_hid.sources import open_source  # here: sources import config's neighbours
+
+    try:
+        open_source(url)
+    except SourceError as exc:
+        raise ConfigError(str(exc), path=path, key=key) from None
+
+
 def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
     """Check an already-parsed TOML document (``load_config`` without the file)."""
     unknown = sorted(set(data) - set(TOP_KEYS))
@@ -457,6 +477,7 @@ def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
         if "url" not in ident:
             raise ConfigError("missing key (expected a device URL such as \"sim\" or "
                               "\"serial:/dev/ttyACM0\")", path=path, key=f"{where}.url")
+        _check_url(ident["url"], path, f"{where}.url")
         name = ident.get("name", f"device{i}")
         if name in names:
             raise ConfigError(f"duplicate device name {name!r} (names must be unique)", path=path,

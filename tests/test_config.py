@@ -242,3 +242,22 @@ def test_docs_example_is_a_valid_config():
     cfg = config.config_from_dict(tomllib.loads(example), "docs/config.md")
     assert [d.name for d in cfg.devices] == ["ball", "knobs"]
     assert cfg.devices[0].pointer.rotation_deg == 90.0
+
+
+@pytest.mark.parametrize("url", ["nosuch:x", "hid:zz:yy", "sim?bogus=1", "serial:/dev/ttyACM0?baud=abc"])
+def test_a_malformed_device_url_is_a_config_error_naming_the_key(tmp_path, url):
+    path = tmp_path / "c.toml"
+    path.write_text(f'[[device]]\nname = "ball"\nurl = "{url}"\n')
+    with pytest.raises(ConfigError) as err:
+        load_config(path)
+    assert err.value.path == str(path) and err.value.key == "device[0].url"
+    assert url.split(":")[0].split("?")[0] in str(err.value)
+
+
+def test_run_with_a_malformed_device_url_exits_2(tmp_path, capsys):
+    from arcball_hid.cli import main
+
+    rc = main(["run", "--device", "hid:zz:yy", "--duration", "1",
+               "--socket", str(tmp_path / "s"), "--state", str(tmp_path / "st.json")])
+    assert rc == 2
+    assert "device[0].url" in capsys.readouterr().err
