@@ -262,3 +262,18 @@ def test_record_an_evdev_device_and_replay_it(monkeypatch, tmp_path):
     rec = Recording.from_text(out.getvalue())
     decoder = PointerDecoder(rec.infos[0].report_descriptor)
     assert [(r.dx, r.dy) for r in map(decoder.decode, rec.packed.reports())] == [(i, -i) for i in range(5)]
+
+
+def test_usb_without_a_libusb_backend_says_what_to_install(monkeypatch):
+    """pyusb raises NoBackendError from ``usb.core.find`` when the libusb C library is
+    missing; that library-boundary call is what is faked.  The source turns it into a
+    SourceError naming the package, which the daemon logs and retries on, not a traceback."""
+    import usb.core
+
+    def no_backend(**_):
+        raise usb.core.NoBackendError("No backend available")
+
+    monkeypatch.setattr(usb.core, "find", no_backend)
+    source = open_source("usb:047d:1002")
+    with pytest.raises(SourceError, match="libusb-1.0"):
+        asyncio.run(source._connect())

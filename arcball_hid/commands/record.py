@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import sys
 import time
 from typing import TextIO
@@ -44,9 +45,10 @@ async def record(url: str, out: TextIO, err: TextIO, *, count: int | None = None
     descriptor = b""
     deadline = None if duration is None else time.monotonic() + duration
     written = 0
+    last_reason = ""
 
     async def consume() -> None:
-        nonlocal writer, descriptor, written
+        nonlocal writer, descriptor, written, last_reason
         async for event in source.events():
             if isinstance(event, Connected):
                 info = event.info
@@ -62,7 +64,10 @@ async def record(url: str, out: TextIO, err: TextIO, *, count: int | None = None
             elif isinstance(event, Disconnected):
                 if writer is not None:
                     writer.comment(f"device gone: {event.reason}")
-                print(f"arcball-hid: {url}: {event.reason}", file=err)
+                # The source retries forever; say each new reason once, not twice a second.
+                if event.reason != last_reason:
+                    print(f"arcball-hid: {url}: {event.reason}; waiting for the device (Ctrl-C to stop)", file=err)
+                    last_reason = event.reason
             elif isinstance(event, RawReport) and writer is not None:
                 writer.write(RawReport(event.t_us, event.data, 0))
                 written += 1
@@ -70,13 +75,10 @@ async def record(url: str, out: TextIO, err: TextIO, *, count: int | None = None
                     return
 
     try:
-        if deadline is None:
-            await consume()
-        else:
-            try:
-                await asyncio.wait_for(consume(), timeout=max(deadline - time.monotonic(), 0))
-            except asyncio.TimeoutError:
-                pass
+        # --duration elapsing is the normal end of a timed recording, not an error.
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(None if deadline is None else max(deadline - time.monotonic(), 0)):
+                await consume()
     finally:
         await source.close()
     return written
@@ -85,7 +87,10 @@ async def record(url: str, out: TextIO, err: TextIO, *, count: int | None = None
 def run(args: argparse.Namespace) -> int:
     if args.count is not None and args.count <= 0:
         raise ArcballHidError("--count must be positive")
-    out = open(args.output, "w", encoding="utf-8") if args.output else sys.stdout
+    try:
+        out = open(args.output, "w", encoding="utf-8") if args.output else sys.stdout
+    except OSError as exc:
+        raise ArcballHidError(f"cannot write {args.output}: {exc.strerror}") from None
     try:
         written = asyncio.run(record(args.device, out, sys.stderr, count=args.count, duration=args.duration))
     except KeyboardInterrupt:

@@ -84,7 +84,14 @@ class UsbSource(Source):
 
     async def _connect(self) -> DeviceInfo:
         usb = _usb()
-        dev = usb.core.find(idVendor=self.vendor_id, idProduct=self.product_id)
+        try:
+            dev = usb.core.find(idVendor=self.vendor_id, idProduct=self.product_id)
+        except usb.core.NoBackendError:
+            # pyusb needs the libusb C library; without it every find() fails the same way.
+            raise SourceError(f"{self.url!r}: pyusb found no libusb backend: install libusb-1.0 "
+                              "(Debian/Ubuntu: apt install libusb-1.0-0)") from None
+        except usb.core.USBError as exc:
+            raise SourceError(f"{self.url!r}: cannot list USB devices: {exc}") from None
         if dev is None:
             raise SourceGone(f"{self.url!r}: no USB device {self.vendor_id:04x}:{self.product_id:04x} is connected")
         try:
