@@ -1,32 +1,44 @@
 """Daemon latency: from a report written by the "firmware" to the pty until a subscriber has it.
 
-Two phases, in the same run, against the same pty and the same client code:
+Two systems run side by side for the whole bench, each on its own real pty
+and each with its own subscriber process (8 clients at 1 kHz):
 
-1. **floor**: a plain byte relay (a subprocess: ``select`` on the pty, ``os.read``,
-   ``send`` the bytes to every connected client) - the least any daemon on this
-   machine can do - with 8 clients, at 1 kHz;
-2. **daemon**: the real ``python -m arcball_hid run --device serial:PTY`` with 8
-   subscribers at 1 kHz (serial source -> frame decoder -> HID decoder ->
-   pipeline -> Arcball -> JSON -> socket);
-3. **load**: the same daemon at 8 kHz with 32 full-rate subscribers: every
-   input report must arrive (the daemon's transport and device counters are
-   compared with the number of frames written), and the daemon's CPU use
-   (utime + stime from /proc over the phase) is reported.
+* **floor**: a plain byte relay (a subprocess: ``select`` on the pty,
+  ``os.read``, ``send`` the bytes to every client) - the least any daemon on
+  this machine can do;
+* **daemon**: the real ``python -m arcball_hid run --device serial:PTY``
+  (serial source -> frame decoder -> HID decoder -> pipeline -> Arcball ->
+  JSON -> socket).
+
+Phases, all in one run:
+
+1. **ABAB**: alternating trials of ``--trial-ms`` (relay, daemon, relay,
+   daemon, ...), each system alone on the machine during its trial, so the
+   box's stalls (tens of ms, from the other jobs on it) fall on both alike.
+   Pooled p50/p90/p99/p99.9/max per system and the ratio daemon/floor.
+2. **paired**: every report is written to both ptys at once (the order of the
+   two writes alternates), so both systems see the same stalls.  A daemon
+   sample over 1 ms (the p99 goal) "coincides with a floor stall" when the
+   relay's worst delivery of the same report, or of the one before or after,
+   was over 1 ms too; the rest are the daemon's own tail.
+3. **load**: the daemon at 8 kHz with 32 full-rate subscribers: every input
+   report must arrive (transport and device counters against the frames
+   written), and the daemon's CPU use (utime + stime from /proc).
 
 The bench plays the firmware itself (``framing.Encoder`` and
-``firmware_sim.models.Trackball`` for the descriptor and the report packing) on
-the master side of a real pty, answering GET_DESCRIPTOR with a HELLO, so it
-knows the exact instant each report is written: report i carries ``t_us`` =
-i * period, and the subscriber's ``t`` maps back to the write time. Latency =
-(time the subscriber's ``recv`` returned) - (time just before ``os.write``),
-both ``time.monotonic_ns()`` (one clock for every process on Linux).
+``firmware_sim.models.Trackball`` for the descriptor and the report packing,
+button 1 held and steady motion so every report publishes) on the master side
+of each pty, answering GET_DESCRIPTOR with a HELLO, so it knows the exact
+instant each report is written: report i carries ``t_us`` = t0 + i * period,
+and the subscriber's ``t`` maps back to the write.  Latency = (time the
+subscriber's ``recv`` returned) - (time just before that pty's ``os.write``),
+both ``time.monotonic_ns()`` (one clock for every process on Linux).  The
+1 kHz writer sleeps to each report's deadline; the 8 kHz writer writes the 8
+reports of each millisecond together (sleeping 125 us at a time would need a
+spinning core on this shared 2-core machine).
 
-The 1 kHz writer sleeps to each report's deadline; the 8 kHz writer writes
-the 8 reports of each millisecond together (sleeping 125 µs at a time would
-need a spinning core on this shared 2-core machine).
-
-    .venv/bin/python bench/bench_latency.py            # ~40 s
-    .venv/bin/python bench/bench_latency.py --seconds 3 --load-seconds 3
+    .venv/bin/python bench/bench_latency.py            # ~45 s
+    .venv/bin/python bench/bench_latency.py --trials 4 --trial-ms 500 --paired-seconds 2 --load-seconds 2
 """
 
 from __future__ import annotations
@@ -36,7 +48,6 @@ import json
 import os
 import selectors
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -78,9 +89,10 @@ RELAY = textwrap.dedent(
 
 
 class Firmware:
-    """The device side of the pty: HELLO on request, then timed input reports."""
+    """The device side of one pty: HELLO on request, input reports when ``write`` is called."""
 
-    def __init__(self, master: int) -> None:
+    def __init__(self, name: str, master: int) -> None:
+        self.name = name
         self.master = master
         self.model = Trackball(cpi=800)
         self.encoder = framing.Encoder()
@@ -110,33 +122,37 @@ class Firmware:
                         os.write(self.master, frame)
                         self.hellos += 1
 
-    def play(self, rate_hz: int, seconds: float, t0_us: int, batch: int = 1) -> dict[int, int]:
-        """Write rate_hz*seconds reports, ``batch`` at a time.  Returns {t_us: write time ns}."""
-        n = int(rate_hz * seconds)
-        period_us = 1_000_000 // rate_hz
-        written: dict[int, int] = {}
-        start = time.monotonic_ns() + 20_000_000
-        for i0 in range(0, n, batch):
-            due = start + i0 * period_us * 1000
-            delay = (due - time.monotonic_ns()) / 1e9
-            if delay > 0:
-                time.sleep(delay)
-            frames = []
-            for i in range(i0, min(n, i0 + batch)):
-                t_us = t0_us + i * period_us
-                # Button 1 held, steady motion: every report moves the ball, so every report publishes.
-                report = self.model.pack((3, 1 if i % 2 else 0), 1)
-                frames.append((t_us, report))
-            with self.lock:
-                data = b"".join(self.encoder.input_report(t & 0xFFFFFFFF, r) for t, r in frames)
-                now = time.monotonic_ns()
-                os.write(self.master, data)
-            for t_us, _ in frames:
-                written[t_us] = now
-        return written
+    def write(self, reports: list[tuple[int, bytes]]) -> int:
+        """Write these (t_us, report) frames in one ``os.write``; returns the time just before it."""
+        with self.lock:
+            data = b"".join(self.encoder.input_report(t & 0xFFFFFFFF, r) for t, r in reports)
+            now = time.monotonic_ns()
+            os.write(self.master, data)
+        return now
 
     def stop(self) -> None:
         self._stop.set()
+
+
+def play(rate_hz: int, n: int, t0_us: int, route, batch: int = 1) -> dict[tuple[str, int], int]:
+    """Write n reports at rate_hz, ``batch`` per write; report i goes to each Firmware in ``route(i)``,
+    in that order.  Returns {(firmware name, t_us): write time ns}."""
+    period_us = 1_000_000 // rate_hz
+    model = Trackball(cpi=800)
+    written: dict[tuple[str, int], int] = {}
+    start = time.monotonic_ns() + 20_000_000
+    for i0 in range(0, n, batch):
+        due = start + i0 * period_us * 1000
+        delay = (due - time.monotonic_ns()) / 1e9
+        if delay > 0:
+            time.sleep(delay)
+        # Button 1 held, steady motion: every report moves the ball, so every report publishes.
+        reports = [(t0_us + i * period_us, model.pack((3, 1 if i % 2 else 0), 1)) for i in range(i0, min(n, i0 + batch))]
+        for fw in route(i0):
+            now = fw.write(reports)
+            for t_us, _ in reports:
+                written[(fw.name, t_us)] = now
+    return written
 
 
 def collect(socks: list[socket.socket], parse, until_ns: int, per_line: bool) -> list[int]:
@@ -183,12 +199,28 @@ def parse_frames(decoder: framing.Decoder, data: bytes) -> list[int]:
     return [e.t_us for e in decoder.events_received() if isinstance(e, framing.InputReport)]
 
 
-def summarize(arrivals: list[tuple[int, int]], written: dict[int, int]) -> dict[str, float]:
-    lat = sorted((now - written[t]) / 1e6 for t, now in arrivals if t in written)
-    if not lat:
+def latencies(arrivals, written: dict[tuple[str, int], int], name: str, t_range: range) -> list[tuple[int, float]]:
+    """[(t_us, latency ms)] of the deliveries of reports written to ``name`` with t_us in ``t_range``."""
+    out = []
+    for t_us, now in arrivals:
+        sent = written.get((name, t_us))
+        if sent is not None and t_us in t_range:
+            out.append((t_us, (now - sent) / 1e6))
+    return out
+
+
+QUANTILES = (("p50", 0.50), ("p90", 0.90), ("p99", 0.99), ("p99.9", 0.999))
+
+
+def stats(lat_ms: list[float]) -> dict[str, float]:
+    if not lat_ms:
         return {"n": 0}
-    q = statistics.quantiles(lat, n=100)
-    return {"n": len(lat), "p50": q[49], "p90": q[89], "p99": q[98], "max": lat[-1]}
+    lat = sorted(lat_ms)
+    out: dict[str, float] = {"n": len(lat)}
+    for name, q in QUANTILES:
+        out[name] = lat[min(len(lat) - 1, int(q * len(lat)))]
+    out["max"] = lat[-1]
+    return out
 
 
 def cpu_seconds(pid: int) -> float:
@@ -196,11 +228,11 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def open_pty(tmp: Path) -> tuple[int, str]:
+def open_pty(tmp: Path, name: str) -> tuple[int, str]:
     master, slave = os.openpty()
     tty.setraw(master)
     tty.setraw(slave)
-    link = tmp / "ttyBENCH"
+    link = tmp / name
     link.symlink_to(os.ttyname(slave))
     # Keep the slave open here too, so the line discipline stays raw between readers.
     return master, str(link)
@@ -269,18 +301,14 @@ def collector_main(mode: str, sock: str, n: int, seconds: float) -> int:
     return 0
 
 
-def floor_phase(tmp: Path, link: str, fw: Firmware, rate: int, seconds: float, subs: int) -> dict:
+def start_relay(tmp: Path, link: str) -> tuple[subprocess.Popen, str]:
     sock_path = str(tmp / "relay.sock")
     code = "GET_DESCRIPTOR = " + repr(framing.Encoder().descriptor_request()) + "\n" + RELAY
     relay = subprocess.Popen([sys.executable, "-c", code, link, sock_path], stdout=subprocess.PIPE, text=True)
-    try:
-        assert relay.stdout is not None and relay.stdout.readline().strip() == "ready"
-        col = run_collector("relay", sock_path, subs, seconds + 1.0)
-        written = fw.play(rate, seconds, 10_000_000)
-        return summarize([tuple(a) for a in finish_collector(col)], written)
-    finally:
-        relay.kill()
-        relay.wait()
+    assert relay.stdout is not None
+    if relay.stdout.readline().strip() != "ready":
+        raise SystemExit("bench: the relay failed to start")
+    return relay, sock_path
 
 
 def start_daemon(tmp: Path, link: str) -> tuple[subprocess.Popen, str]:
@@ -306,17 +334,11 @@ def daemon_status(sock: str) -> dict:
         return c.status()["devices"][0]
 
 
-def daemon_phase(sock: str, fw: Firmware, rate: int, seconds: float, subs: int, t0: int) -> dict:
-    col = run_collector("daemon", sock, subs, seconds + 1.0)
-    written = fw.play(rate, seconds, t0)
-    return summarize([tuple(a) for a in finish_collector(col)], written)
-
-
 def load_phase(sock: str, pid: int, fw: Firmware, rate: int, seconds: float, subs: int, t0: int) -> dict:
     col = run_collector("count", sock, subs, seconds + 1.5)
     before = daemon_status(sock)
     cpu0, wall0 = cpu_seconds(pid), time.monotonic()
-    written = fw.play(rate, seconds, t0, batch=max(1, rate // 1000))
+    written = play(rate, int(rate * seconds), t0, lambda i: (fw,), batch=max(1, rate // 1000))
     time.sleep(0.5)
     cpu1, wall1 = cpu_seconds(pid), time.monotonic()
     after = daemon_status(sock)
@@ -335,48 +357,112 @@ def load_phase(sock: str, pid: int, fw: Firmware, rate: int, seconds: float, sub
     }
 
 
+def coincidence(floor: list[tuple[int, float]], daemon: list[tuple[int, float]], period_us: int,
+                limit_ms: float = 1.0) -> dict[str, float]:
+    """Daemon deliveries over ``limit_ms``, and how many of them the floor saw a stall at too
+    (its worst delivery of the same report or a neighbour over ``limit_ms``)."""
+    worst: dict[int, float] = {}
+    for t, lat in floor:
+        worst[t] = max(lat, worst.get(t, 0.0))
+
+    def floor_stalled(t: int) -> bool:
+        return any(worst.get(t + d * period_us, 0.0) > limit_ms for d in (-1, 0, 1))
+
+    tail = [(t, lat) for t, lat in daemon if lat > limit_ms]
+    shared = sum(1 for t, _ in tail if floor_stalled(t))
+    own = [lat for t, lat in daemon if not floor_stalled(t)]
+    floor_own = [lat for t, lat in floor if not floor_stalled(t)]
+    stalled_reports = sum(1 for t in worst if worst[t] > limit_ms)
+    return {"tail": len(tail), "shared": shared, "floor_tail": sum(1 for _, lat in floor if lat > limit_ms),
+            "stalled_reports": stalled_reports, "reports": len(worst),
+            "daemon_clean": stats(own), "floor_clean": stats(floor_own)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=5.0, help="length of each 1 kHz phase (default 5)")
+    ap.add_argument("--trials", type=int, default=10, help="ABAB trials per system (default 10)")
+    ap.add_argument("--trial-ms", type=int, default=1000, help="length of one trial (default 1000)")
+    ap.add_argument("--paired-seconds", type=float, default=5.0, help="length of the paired phase (default 5)")
     ap.add_argument("--load-seconds", type=float, default=5.0, help="length of the 8 kHz phase (default 5)")
     ap.add_argument("--subscribers", type=int, default=8)
     ap.add_argument("--load-subscribers", type=int, default=32)
     ap.add_argument("--rate", type=int, default=1000)
     ap.add_argument("--load-rate", type=int, default=8000)
     args = ap.parse_args()
+    period_us = 1_000_000 // args.rate
+    trial_n = args.rate * args.trial_ms // 1000
+    trial_span = trial_n * period_us + 100_000  # device time of one trial plus a gap
+    t_abab = 10_000_000
+    t_paired = t_abab + 2 * args.trials * trial_span + 1_000_000
+    paired_n = int(args.rate * args.paired_seconds)
+    t_load = t_paired + paired_n * period_us + 1_000_000
+    listen_s = 2 * args.trials * (args.trial_ms / 1000 + 0.05) + args.paired_seconds + 2.0
 
     with tempfile.TemporaryDirectory(prefix="abh-bench-") as d:
         tmp = Path(d)
-        master, link = open_pty(tmp)
-        fw = Firmware(master)
+        (master_a, link_a), (master_b, link_b) = open_pty(tmp, "ttyRELAY"), open_pty(tmp, "ttyDAEMON")
+        fw_relay, fw_daemon = Firmware("floor", master_a), Firmware("daemon", master_b)
+        relay = proc = None
         try:
-            floor = floor_phase(tmp, link, fw, args.rate, args.seconds, args.subscribers)
-            proc, sock = start_daemon(tmp, link)
-            try:
-                daemon = daemon_phase(sock, fw, args.rate, args.seconds, args.subscribers, t0=100_000_000)
-                load = load_phase(sock, proc.pid, fw, args.load_rate, args.load_seconds, args.load_subscribers,
-                                  t0=200_000_000)
-            finally:
-                proc.terminate()
-                proc.wait(10)
+            relay, relay_sock = start_relay(tmp, link_a)
+            proc, sock = start_daemon(tmp, link_b)
+            col_relay = run_collector("relay", relay_sock, args.subscribers, listen_s)
+            col_daemon = run_collector("daemon", sock, args.subscribers, listen_s)
+            written: dict[tuple[str, int], int] = {}
+            for k in range(2 * args.trials):  # ABAB: floor, daemon, floor, daemon, ...
+                fw = fw_relay if k % 2 == 0 else fw_daemon
+                written.update(play(args.rate, trial_n, t_abab + k * trial_span, lambda i, fw=fw: (fw,)))
+            pair = ((fw_relay, fw_daemon), (fw_daemon, fw_relay))
+            written.update(play(args.rate, paired_n, t_paired, lambda i: pair[i % 2]))
+            relay_arrivals = [tuple(a) for a in finish_collector(col_relay)]
+            daemon_arrivals = [tuple(a) for a in finish_collector(col_daemon)]
+            relay.kill()
+            relay.wait()
+            relay = None
+            load = load_phase(sock, proc.pid, fw_daemon, args.load_rate, args.load_seconds,
+                              args.load_subscribers, t0=t_load)
         finally:
-            fw.stop()
+            for p in (relay, proc):
+                if p is not None:
+                    p.terminate()
+                    p.wait(10)
+            fw_relay.stop()
+            fw_daemon.stop()
 
-    def row(name: str, s: dict) -> str:
+    abab = range(t_abab, t_paired)
+    paired = range(t_paired, t_load)
+    floor_abab = latencies(relay_arrivals, written, "floor", abab)
+    daemon_abab = latencies(daemon_arrivals, written, "daemon", abab)
+    floor_pair = latencies(relay_arrivals, written, "floor", paired)
+    daemon_pair = latencies(daemon_arrivals, written, "daemon", paired)
+
+    def row(name: str, s: dict, floor: dict | None = None) -> str:
         if not s.get("n"):
-            return f"{name:<28} no samples"
-        return (f"{name:<22} n={s['n']:<6d} p50={s['p50']:.3f} ms  p90={s['p90']:.3f} ms  "
-                f"p99={s['p99']:.3f} ms  max={s['max']:.3f} ms")
+            return f"  {name:<20} no samples"
+        cells = "  ".join(f"{q}={s[q]:.3f}" for q, _ in QUANTILES)
+        text = f"  {name:<20} n={s['n']:<6d} {cells}  max={s['max']:.2f} ms"
+        if floor and floor.get("n"):
+            text += "\n  " + " " * 20 + " ratio to floor: " + "  ".join(
+                f"{q} x{s[q] / floor[q]:.2f}" for q, _ in QUANTILES)
+        return text
 
-    expected = int(args.rate * args.seconds) * args.subscribers
-    print(f"latency, firmware write -> subscriber recv, {args.rate} Hz, {args.subscribers} clients, "
-          f"{args.seconds:g} s ({expected} deliveries expected per row)")
-    print(row("floor: byte relay", floor))
-    print(row("arcball-hid daemon", daemon))
-    if floor.get("n") and daemon.get("n"):
-        print(f"ratio daemon/floor: p50 x{daemon['p50'] / floor['p50']:.2f}  p99 x{daemon['p99'] / floor['p99']:.2f}")
-        print(f"daemon overhead over floor: p50 +{daemon['p50'] - floor['p50']:.3f} ms  "
-              f"p99 +{daemon['p99'] - floor['p99']:.3f} ms")
+    print(f"latency, firmware write -> subscriber recv, {args.rate} Hz, {args.subscribers} clients each, ms")
+    print(f"ABAB: {args.trials} trials of {args.trial_ms} ms per system, alternating "
+          f"({args.trials * trial_n * args.subscribers} deliveries expected per row)")
+    fa, da = stats([lat for _, lat in floor_abab]), stats([lat for _, lat in daemon_abab])
+    print(row("floor: byte relay", fa))
+    print(row("arcball-hid daemon", da, fa))
+    print(f"paired: {args.paired_seconds:g} s, every report to both ptys at once "
+          f"({paired_n * args.subscribers} deliveries expected per row)")
+    fp, dp = stats([lat for _, lat in floor_pair]), stats([lat for _, lat in daemon_pair])
+    print(row("floor: byte relay", fp))
+    print(row("arcball-hid daemon", dp, fp))
+    co = coincidence(floor_pair, daemon_pair, period_us)
+    print(f"  stalls: the floor saw {co['stalled_reports']} of {co['reports']} reports over 1 ms; "
+          f"daemon deliveries over 1 ms: {co['tail']}, of which {co['shared']} at a floor stall "
+          f"(same report or a neighbour), {co['tail'] - co['shared']} its own")
+    print(row("floor, no stall", co["floor_clean"]))
+    print(row("daemon, no stall", co["daemon_clean"], co["floor_clean"]))
     print(f"load: {args.load_rate} Hz input, {args.load_subscribers} full-rate subscribers, "
           f"{args.load_seconds:g} s")
     dropped = load["written"] - load["reports"]
