@@ -20,6 +20,7 @@ file system; ``ensure_private_dir`` is the one helper that does, for the server.
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -63,8 +64,26 @@ def default_config_path(environ: Mapping[str, str] | None = None) -> Path:
     return base / STATE_DIR_NAME / "config.toml"
 
 
+def _fallback_socket_dir() -> Path:
+    return Path(tempfile.gettempdir()) / f"arcball-hid-{_uid()}"
+
+
 def ensure_private_dir(path: Path) -> None:
-    """Create ``path``'s parent if missing (mode 0700).  Raises OSError if it cannot."""
+    """Create ``path``'s parent if missing (mode 0700).  Raises OSError if it cannot.
+
+    The fallback directory under the shared temp dir must also be ours: another
+    user could have made ``/tmp/arcball-hid-$UID`` first and would then see (or
+    replace) our socket, so an existing one that is a link, someone else's, or
+    open to group or others is refused (PermissionError).
+    """
     parent = path.parent
     if not parent.exists():
         parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    if parent == _fallback_socket_dir() and hasattr(os, "getuid"):
+        st = os.lstat(parent)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
+            raise PermissionError(
+                f"{parent} is not a private directory of this user (expected owner uid {os.getuid()}, "
+                f"mode 0700; found uid {st.st_uid}, mode {stat.S_IMODE(st.st_mode):04o}): remove it "
+                f"or set XDG_RUNTIME_DIR or {SOCKET_ENV}"
+            )

@@ -38,3 +38,20 @@ def test_ensure_private_dir(tmp_path):
 def test_config_path():
     assert default_config_path({"XDG_CONFIG_HOME": "/c"}) == Path("/c/arcball-hid/config.toml")
     assert default_config_path({"HOME": "/h"}) == Path("/h/.config/arcball-hid/config.toml")
+
+
+def test_a_fallback_socket_dir_open_to_others_is_refused(tmp_path, monkeypatch):
+    """``tempfile.tempdir`` is tempfile's documented override of the temp dir."""
+    import os
+    import tempfile
+
+    import pytest
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    sock = default_socket_path({})
+    assert sock.parent == tmp_path / f"arcball-hid-{os.getuid()}"
+    ensure_private_dir(sock)  # made by us: 0700, ours
+    assert (sock.parent.stat().st_mode & 0o777) == 0o700
+    sock.parent.chmod(0o755)  # as if another process had made it first
+    with pytest.raises(PermissionError, match="not a private directory"):
+        ensure_private_dir(sock)
