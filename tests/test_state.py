@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import threading
 
 import pytest
 
@@ -97,3 +98,39 @@ def test_leftover_temp_file_does_not_confuse_load(tmp_path):
     write_atomic(path, encode_state({"a": (1.0, 0.0, 0.0, 0.0)}))
     (tmp_path / f".state.json.{os.getpid() + 1}.tmp").write_bytes(b'{"torn')
     assert StateFile(path).load() == {"a": (1.0, 0.0, 0.0, 0.0)}
+
+
+def test_concurrent_writes_never_tear_the_file_nor_leave_temp_files(tmp_path):
+    """The daemon's worker-thread write and the shutdown flush can overlap: each
+    write has its own temp file, so the file is always one whole payload."""
+    path = tmp_path / "state.json"
+    payloads = [(f'{{"writer": {i}, "pad": "' + "x" * 20000 + '"}').encode() for i in range(4)]
+    errors: list[BaseException] = []
+
+    def writer(data: bytes) -> None:
+        try:
+            for _ in range(30):
+                write_atomic(path, data)
+        except BaseException as exc:  # collected for the assertion below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=writer, args=(p,)) for p in payloads]
+    for t in threads:
+        t.start()
+    seen = set()
+    while any(t.is_alive() for t in threads):
+        if path.exists():
+            seen.add(path.read_bytes())
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert seen <= set(payloads) and path.read_bytes() in payloads
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.json"]
+
+
+def test_a_failed_write_leaves_no_temp_file(tmp_path):
+    target = tmp_path / "state.json"
+    target.mkdir()  # os.replace(file, directory) fails
+    with pytest.raises(OSError):
+        write_atomic(target, b"{}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["state.json"]
