@@ -411,13 +411,31 @@ def _floats(values: Any) -> str:
 
 def encode_orientation(o: Orientation, seq: int) -> bytes:
     """The stream line for ``o``: the same bytes as
-    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, in a third of the time
+    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, in 40% of the time
     (the daemon encodes every orientation once, at up to 8 kHz).  Raises ValueError on NaN/inf."""
-    arc = "null" if o.arc is None else f"[[{_floats(o.arc[0])}],[{_floats(o.arc[1])}]]"
-    axis = "null" if o.axis is None else f"[{_floats(o.axis)}]"
+    # One f-string of reprs (repr of a finite float is what json.dumps writes), and one
+    # finiteness test on the sum: a NaN or infinity anywhere makes it non-finite.
+    w, x, y, z = o.q
+    t = o.t_us / 1e6
+    total = w + x + y + z
+    if o.arc is None:
+        arc = "null"
+    else:
+        (a, b, c), (d, e, f) = o.arc
+        total += a + b + c + d + e + f
+        arc = f"[[{a!r},{b!r},{c!r}],[{d!r},{e!r},{f!r}]]"
+    if o.axis is None:
+        axis = "null"
+    else:
+        g, h, i = o.axis
+        total += g + h + i
+        axis = f"[{g!r},{h!r},{i!r}]"
+    if not math.isfinite(total):
+        # Either a value is NaN/inf (raise), or finite values overflowed the sum (go on).
+        _floats((w, x, y, z, *(o.arc[0] + o.arc[1] if o.arc else ()), *(o.axis or ())))
     return (
-        f'{{"type":"orientation","device":{_json_name(o.device)},"seq":{int(seq)},"t":{_floats((o.t_us / 1e6,))},'
-        f'"q":[{_floats(o.q)}],"dragging":{"true" if o.dragging else "false"},"arc":{arc},"axis":{axis}}}\n'
+        f'{{"type":"orientation","device":{_json_name(o.device)},"seq":{int(seq)},"t":{t!r},'
+        f'"q":[{w!r},{x!r},{y!r},{z!r}],"dragging":{"true" if o.dragging else "false"},"arc":{arc},"axis":{axis}}}\n'
     ).encode("utf-8")
 
 

@@ -231,6 +231,15 @@ def test_fast_orientation_encoder_refuses_nan(bad):
         wire.encode_orientation(Orientation(t_us=0, device="d", q=(bad, 0.0, 0.0, 1.0)), 1)
     with pytest.raises(ValueError):
         wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0), axis=(bad, 0.0, 0.0)), 1)
+    with pytest.raises(ValueError):
+        arc = ((0.0, 0.0, 1.0), (0.0, bad, 1.0))
+        wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0), dragging=True, arc=arc), 1)
+
+
+def test_fast_orientation_encoder_accepts_finite_values_whose_sum_overflows():
+    # The encoder tests finiteness on the sum of all values; huge finite ones must still encode.
+    o = Orientation(t_us=0, device="d", q=(1e308, 1e308, -1e308, -1e308), axis=(1e308, 1e308, 0.0))
+    assert wire.encode_orientation(o, 1) == wire.encode(wire.OrientationMessage.from_orientation(o, 1).to_json())
 
 
 @given(st.lists(st.binary(max_size=80), max_size=30), st.integers(8, 200))
