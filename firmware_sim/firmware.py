@@ -32,12 +32,10 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from arcball_hid.framing import Decoder, DescriptorRequest, Encoder
+from arcball_hid.framing import SEQ_MOD, Decoder, DescriptorRequest, Encoder
 from firmware_sim.faults import FaultRolls, Faults
 from firmware_sim.gestures import Gesture, report_times
 from firmware_sim.models import DeviceModel
-
-SEQ_MOD = 1 << 32
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,13 +24,12 @@ import math
 import sys
 from collections.abc import Iterator
 
-from arcball_hid.arcball import Arcball, Quat, quat_angle
+from arcball_hid.arcball import IDENTITY, Arcball, Quat, quat_angle
 
 NAME = "demo"
 HELP = "run the Arcball on scripted drags and print the orientations"
 
 RADIUS = 100.0
-IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 
 def _lerp(a: tuple[float, float], b: tuple[float, float], steps: int) -> list[tuple[float, float]]:
