@@ -109,11 +109,15 @@ def test_descriptor_from_sysfs_when_hidapi_cannot_give_it(monkeypatch, tmp_path)
     assert isinstance(seen[0], Connected) and seen[0].info.report_descriptor == MS
 
 
-def test_not_connected_and_permission_denied_say_why(monkeypatch):
+def test_not_connected_and_permission_denied_say_why(monkeypatch, tmp_path):
+    """The node is a real file; as root every access check passes, so the source's
+    permission probe (``may_open``, os.access by default) is told "no"."""
     install_hid(monkeypatch, [])
     seen = asyncio.run(run_script(open_source("hid:1234:5678"), lambda e, s: True))
     assert "no HID device 1234:5678 is connected" in seen[0].reason
-    mouse = FakeHid(b"/dev/hidraw5", 0x045E, 0x00D1, MS)
+    node = tmp_path / "hidraw5"
+    node.write_bytes(b"")
+    mouse = FakeHid(str(node).encode(), 0x045E, 0x00D1, MS)
     world = install_hid(monkeypatch, [mouse])
 
     class Refusing(type(world.device())):
@@ -121,10 +125,9 @@ def test_not_connected_and_permission_denied_say_why(monkeypatch):
             raise OSError("open failed")
 
     monkeypatch.setattr(hid, "device", lambda: Refusing(world))
-    monkeypatch.setattr(hidraw_module.os.path, "exists", lambda p: p == "/dev/hidraw5")
-    monkeypatch.setattr(hidraw_module.os, "access", lambda p, mode: False)
+    monkeypatch.setattr(hidraw_module.HidSource, "may_open", staticmethod(lambda node: False))
     seen = asyncio.run(run_script(open_source("hid:045e:00d1"), lambda e, s: True))
-    assert "permission denied on /dev/hidraw5" in seen[0].reason and "configs/70-arcball-hid.rules" in seen[0].reason
+    assert f"permission denied on {node}" in seen[0].reason and "configs/70-arcball-hid.rules" in seen[0].reason
 
 
 def test_bad_specs_fail_at_construction():

@@ -82,8 +82,16 @@ def _hid():
     return hid
 
 
+def _may_open(node: str) -> bool:
+    return os.access(node, os.R_OK | os.W_OK)
+
+
 class _HidapiSource(Source):
     """Shared by hid: and hidraw:: open a path with hidapi, read nonblocking."""
+
+    #: Why an open failed: can this user read and write the node?  A class attribute
+    #: so tests (which run as root, where every access check passes) can say "no".
+    may_open = staticmethod(_may_open)
 
     def __init__(self, url: str) -> None:
         super().__init__(url)
@@ -104,14 +112,14 @@ class _HidapiSource(Source):
         try:
             dev.open_path(path)
         except (OSError, ValueError) as exc:
-            if os.path.exists(self._node) and not os.access(self._node, os.R_OK | os.W_OK):
+            if os.path.exists(self._node) and not self.may_open(self._node):
                 raise SourceError(f"{self.url!r}: {permission_hint(self._node)}") from None
             raise SourceError(f"{self.url!r}: cannot open {self._node}: {exc}") from None
         descriptor = b""
         try:
             descriptor = bytes(dev.get_report_descriptor())
         except (AttributeError, OSError, ValueError):
-            pass
+            descriptor = b""  # an hidapi without get_report_descriptor: sysfs below
         if not descriptor:
             descriptor = sysfs_descriptor(self._node) or b""
         if not descriptor:
