@@ -147,6 +147,25 @@ def cobs_decode(data: bytes) -> bytes:
     """Inverse of ``cobs_encode``.  Raises FrameError on a zero byte or a short block."""
     if 0 in data:  # one scan in C instead of one per block
         raise FrameError(f"COBS: zero byte at offset {bytes(data).index(0)}")
+    # In place: each code byte after the first stands where the decoded zero goes (the
+    # zero that ends the block before it), so overwrite the code bytes with 0 and drop the
+    # first.  Frames up to 254 bytes (every input report) never need anything else.
+    out = bytearray(data)
+    i, n = 0, len(out)
+    while i < n:
+        code = out[i]
+        if code == 0xFF:  # a full block: no zero after it; the general walk handles that
+            return _cobs_decode_blocks(data)
+        if i + code > n:
+            raise FrameError(f"COBS: block at offset {i} needs {code - 1} bytes, {n - i - 1} left")
+        out[i] = 0
+        i += code
+    del out[:1]
+    return bytes(out)
+
+
+def _cobs_decode_blocks(data: bytes) -> bytes:
+    """``cobs_decode`` block by block (any frame, including 254-byte runs)."""
     parts = []
     i, n = 0, len(data)
     while i < n:
