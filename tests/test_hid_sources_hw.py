@@ -7,6 +7,7 @@ Run on a machine with a mouse or trackball plugged in and the udev rule
 from __future__ import annotations
 
 import asyncio
+import contextlib
 
 import pytest
 
@@ -27,10 +28,8 @@ async def first_events(url: str, seconds: float) -> list:
         async for event in source.events():
             seen.append(event)
 
-    try:
+    with contextlib.suppress(TimeoutError):  # the time is up: what came so far is the result
         await asyncio.wait_for(consume(), timeout=seconds)
-    except asyncio.TimeoutError:
-        pass
     await source.close()
     return seen
 

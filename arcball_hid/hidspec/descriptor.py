@@ -469,10 +469,9 @@ class ReportDescriptor:
                     raise DescriptorError(f"offset {item.offset}: Delimiter close without open")
                 loc.delimiter_depth = 0
                 loc.delimiter_sets += 1
-        elif tag in LocalTag._value2member_map_:
-            pass  # designators and strings: nothing the pointer path uses
-        else:
+        elif tag not in LocalTag._value2member_map_:
             self.warnings.append(f"offset {item.offset}: unknown local item tag 0x{tag:x} skipped")
+        # (the other local items, designators and strings, are nothing the pointer path uses)
 
     def _concatenate_last_usage_page(self) -> None:
         """Kernel ``hid_concatenate_last_usage_page``: a Usage Page set after the last

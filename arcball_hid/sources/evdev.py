@@ -27,6 +27,7 @@ raises SourceGone; ``events()`` reopens the node when it comes back.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import struct
 import time
@@ -235,10 +236,9 @@ class EvdevSource(Source):
         if dev is None:
             return
         for step in ((lambda: dev.ungrab()) if self.grab else (lambda: None), dev.close):
-            try:
+            # A vanished device cannot be ungrabbed; the kernel drops the grab with it.
+            with contextlib.suppress(OSError):
                 step()
-            except OSError:
-                pass  # a vanished device cannot be ungrabbed; the kernel drops the grab with it
 
 
 SOURCE = EvdevSource

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import abc
 import asyncio
+import contextlib
 import os
 import re
 import time
@@ -162,10 +163,9 @@ class _HidapiSource(Source):
     async def _disconnect(self) -> None:
         dev, self._dev = self._dev, None
         if dev is not None:
-            try:
+            # Closing a vanished device may fail any way; there is nothing left to release.
+            with contextlib.suppress(Exception):
                 dev.close()
-            except Exception:  # noqa: BLE001 - closing a vanished device may fail any way; nothing to do
-                pass
 
 
 def _safe(getter) -> str:

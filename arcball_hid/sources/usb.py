@@ -16,6 +16,7 @@ thread so the event loop stays free; a timeout is "nothing yet", a USB error
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
 import time
 
@@ -152,10 +153,9 @@ class UsbSource(Source):
         for step in (lambda: usb.util.release_interface(dev, number),
                      lambda: dev.attach_kernel_driver(number) if self._detached else None,
                      lambda: usb.util.dispose_resources(dev)):
-            try:
+            # The device may be gone; releasing and reattaching are best effort.
+            with contextlib.suppress(Exception):
                 step()
-            except Exception:  # noqa: BLE001 - the device may be gone; reattaching is best effort
-                pass
         self._detached = False
 
 
