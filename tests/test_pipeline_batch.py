@@ -161,8 +161,9 @@ from hypothesis import strategies as st  # noqa: E402
 @hsettings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(["mouse", "trackball", "tablet"]), st.booleans(), st.integers(0, 3),
        st.sampled_from([0.0, 5.0, 30.0]), st.sampled_from(["button", "clutch"]), st.booleans(), st.booleans(),
-       st.sampled_from([0.0, 90.0, 33.0]), st.booleans(), st.integers(0, 10**6))
-def test_feed_batch_equals_feed_for_any_settings(profile, enabled, band, settle, mode, home, wrap, rot, swap, seed):
+       st.sampled_from([0.0, 90.0, 33.0]), st.booleans(), st.integers(0, 10**6), st.integers(-2000, 400_000))
+def test_feed_batch_equals_feed_for_any_settings(profile, enabled, band, settle, mode, home, wrap, rot, swap, seed,
+                                                 tick_us):
     axes = {"mouse": REL, "trackball": CTR, "tablet": TAB}[profile]
     base = load_profile("tablet" if profile == "tablet" else "mouse")
     settings = dataclasses.replace(
@@ -171,11 +172,17 @@ def test_feed_batch_equals_feed_for_any_settings(profile, enabled, band, settle,
         drag=DragSettings(mode=mode, rest_ms=20.0, start_counts=2, return_to_center=home),
         constraint=ConstraintSettings(view_button=2, toggle_button=3, axes="body"))
     cols, t = script(axes, 400, seed)
-    expected = one_by_one(Pipeline("d", axes, settings), cols, t)
-    batch = Pipeline("d", axes, settings)
-    got = np.concatenate([batch.feed_batch({k: v[:150] for k, v in cols.items()}, t[:150]),
-                          batch.feed_batch({k: v[150:] for k, v in cols.items()}, t[150:])])
+    # Between the two batches a tick, at a time that may run ahead of the next reports.
+    scalar, batch = Pipeline("d", axes, settings), Pipeline("d", axes, settings)
+    first = one_by_one(scalar, {k: v[:150] for k, v in cols.items()}, t[:150])
+    tick = scalar.tick(int(t[149]) + tick_us)
+    expected = np.concatenate([first, one_by_one(scalar, {k: v[150:] for k, v in cols.items()}, t[150:])])
+    got_first = batch.feed_batch({k: v[:150] for k, v in cols.items()}, t[:150])
+    assert batch.tick(int(t[149]) + tick_us) == tick
+    got = np.concatenate([got_first, batch.feed_batch({k: v[150:] for k, v in cols.items()}, t[150:])])
     assert np.array_equal(got, expected)
+    # Every status field but "published" (feed_batch publishes once per batch, at its last row).
+    assert {**batch.status(), "published": 0} == {**scalar.status(), "published": 0}
 
 
 @pytest.mark.soak
