@@ -205,3 +205,20 @@ def test_spacemouse_buttons_hold_across_motion_reports():
     motion = space.decode(RawReport(1, b"\x01\x10\x00\xf0\xff\x00\x00"))  # report 1: X=16, Y=-16, Z=0
     assert motion.buttons == (2,) and (motion.dx, motion.dy) == (16, -16)
     assert motion.dials == (0, 0, 0, 0)  # relative dials not in report 1 moved by 0
+
+
+def test_absolute_axes_with_an_empty_logical_range_are_refused_by_name():
+    """X/Y absolute with Logical Minimum = Logical Maximum = 0 have no position to scale
+    (it made the pointer stage raise); the decoder refuses them and says why."""
+    empty_range = bytes([
+        0x05, 0x01, 0x09, 0x02, 0xa1, 0x01,  # Generic Desktop, Mouse application
+        0x09, 0x30, 0x09, 0x31,              # Usage X, Usage Y
+        0x15, 0x00, 0x25, 0x00,              # Logical Minimum 0, Logical Maximum 0
+        0x75, 0x08, 0x95, 0x02, 0x81, 0x02,  # 2 x 8 bits, Input (Data,Var,Abs)
+        0xc0,
+    ])
+    with pytest.raises(DescriptorError, match=r"empty logical range \[0\.\.0\]"):
+        PointerDecoder(empty_range)
+    with_motion = empty_range[:-1] + bytes([0x09, 0x30, 0x15, 0x81, 0x25, 0x7f, 0x95, 0x01, 0x81, 0x06, 0xc0])
+    decoder = PointerDecoder(with_motion)  # a relative X beside them is still usable
+    assert "dx" in decoder.axes and "x" not in decoder.axes and decoder.ignored

@@ -181,6 +181,12 @@ class PointerDecoder:
                     kind = self._classify(u, f)
                     if kind is None:
                         continue
+                    if kind not in ("button", "tip") and not f.is_relative and f.logical_max <= f.logical_min:
+                        # An absolute axis (or wrapping counter) with no range has no position to
+                        # scale to the sphere: refused here, it cannot crash the pointer stage.
+                        self.ignored.append(f"{describe_field(f)}: absolute {kind} with an empty logical "
+                                            f"range [{f.logical_min}..{f.logical_max}]")
+                        continue
                     offset = f.control_offset(i)
                     if kind == "button":
                         has_buttons = True
@@ -227,9 +233,10 @@ class PointerDecoder:
         found = [describe_field(f) for f in self.descriptor.input_fields() if not f.is_padding]
         apps = ", ".join(hut.usage_name(u) for u in self.descriptor.applications) or "none"
         listing = "; ".join(found) if found else "no input fields at all"
+        refused = f"; refused: {'; '.join(dict.fromkeys(self.ignored))}" if self.ignored else ""
         return (
             "descriptor has no usable pointer fields (relative or absolute X/Y, Wheel, AC Pan, "
-            f"Z/Rx/Ry/Rz/Slider/Dial); applications: {apps}; found: {listing}"
+            f"Z/Rx/Ry/Rz/Slider/Dial); applications: {apps}; found: {listing}{refused}"
         )
 
     # -- compile: controls -> code ------------------------------------------------------
