@@ -124,11 +124,11 @@ class Pipeline:
         at rest), a report whose time does not advance (duplicated or reordered:
         the 1-euro filter keeps its output), a clutch not yet past
         ``start_counts``, a button that is no drag button, or motion the Arcball
-        maps to the same sphere point (radially outside the circle without wrap,
-        or across a constraint's arc).  Reports stamped before
-        the time of an earlier ``tick`` (the daemon's ticks run at an extrapolated
-        device time, ahead of a backlog it reads late) are new samples for the
-        filter, not reordered ones: see ``filters``' module rules.
+        maps to the same (constrained) sphere point, e.g. radially outside the
+        circle without wrap.  Reports stamped before the time of an earlier
+        ``tick`` (the daemon ticks at an extrapolated device time, which runs
+        ahead of a backlog it reads late) are new samples for the filter, not
+        reordered ones (``filters``' module rules), so they do change q.
         Never raises for a report the decoder can produce.
         """
         t = report.t_us
