@@ -19,8 +19,9 @@ Phases, all in one run:
 2. **paired**: every report is written to both ptys at once (the order of the
    two writes alternates), so both systems see the same stalls.  A daemon
    sample over 1 ms (the p99 goal) "coincides with a floor stall" when the
-   relay's worst delivery of the same report, or of the one before or after,
-   was over 1 ms too; the rest are the daemon's own tail.
+   relay's worst delivery of the same report, or of one up to ``--stall-window``
+   (2) reports before or after it, was over 1 ms too (the daemon catches up on a
+   backlog a little after the relay does); the rest are the daemon's own tail.
 3. **load**: the daemon at 8 kHz with 32 full-rate subscribers: every input
    report must arrive (transport and device counters against the frames
    written), and the daemon's CPU use (utime + stime from /proc).
@@ -358,15 +359,15 @@ def load_phase(sock: str, pid: int, fw: Firmware, rate: int, seconds: float, sub
 
 
 def coincidence(floor: list[tuple[int, float]], daemon: list[tuple[int, float]], period_us: int,
-                limit_ms: float = 1.0) -> dict[str, float]:
+                window: int, limit_ms: float = 1.0) -> dict[str, float]:
     """Daemon deliveries over ``limit_ms``, and how many of them the floor saw a stall at too
-    (its worst delivery of the same report or a neighbour over ``limit_ms``)."""
+    (its worst delivery of a report at most ``window`` reports away over ``limit_ms``)."""
     worst: dict[int, float] = {}
     for t, lat in floor:
         worst[t] = max(lat, worst.get(t, 0.0))
 
     def floor_stalled(t: int) -> bool:
-        return any(worst.get(t + d * period_us, 0.0) > limit_ms for d in (-1, 0, 1))
+        return any(worst.get(t + d * period_us, 0.0) > limit_ms for d in range(-window, window + 1))
 
     tail = [(t, lat) for t, lat in daemon if lat > limit_ms]
     shared = sum(1 for t, _ in tail if floor_stalled(t))
@@ -388,6 +389,9 @@ def main() -> int:
     ap.add_argument("--load-subscribers", type=int, default=32)
     ap.add_argument("--rate", type=int, default=1000)
     ap.add_argument("--load-rate", type=int, default=8000)
+    ap.add_argument("--stall-window", type=int, default=2,
+                    help="paired phase: a daemon sample is at a floor stall when the floor was over 1 ms "
+                         "at most this many reports before or after (default 2)")
     args = ap.parse_args()
     period_us = 1_000_000 // args.rate
     trial_n = args.rate * args.trial_ms // 1000
@@ -457,10 +461,10 @@ def main() -> int:
     fp, dp = stats([lat for _, lat in floor_pair]), stats([lat for _, lat in daemon_pair])
     print(row("floor: byte relay", fp))
     print(row("arcball-hid daemon", dp, fp))
-    co = coincidence(floor_pair, daemon_pair, period_us)
+    co = coincidence(floor_pair, daemon_pair, period_us, args.stall_window)
     print(f"  stalls: the floor saw {co['stalled_reports']} of {co['reports']} reports over 1 ms; "
           f"daemon deliveries over 1 ms: {co['tail']}, of which {co['shared']} at a floor stall "
-          f"(same report or a neighbour), {co['tail'] - co['shared']} its own")
+          f"(within {args.stall_window} reports), {co['tail'] - co['shared']} its own")
     print(row("floor, no stall", co["floor_clean"]))
     print(row("daemon, no stall", co["daemon_clean"], co["floor_clean"]))
     print(f"load: {args.load_rate} Hz input, {args.load_subscribers} full-rate subscribers, "
