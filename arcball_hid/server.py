@@ -55,6 +55,10 @@ from arcball_hid.reports import Orientation
 log = logging.getLogger("arcball_hid.server")
 
 DEFAULT_HIGH_WATER = 64 * 1024
+# Lines queued for one client within one batch are written once they reach this size, so
+# a batch after a long stall (hundreds of reports in one read) cannot push a slow client's
+# buffer far past high_water before pause_writing starts conflating.
+BATCH_WRITE_BYTES = 8 * 1024
 
 
 class SocketInUse(ArcballHidError):
@@ -92,6 +96,7 @@ class ClientSession(asyncio.Protocol):
         self.next_ok_ns: dict[str, int] = {}
         self.pending: dict[str, bytes] = {}  # conflated: latest line per device, waiting to be sent
         self.queue: list[bytes] = []  # lines for the next write
+        self.queued_bytes = 0
         self.counters = {"sent": 0, "conflated": 0}
         self._timer: asyncio.TimerHandle | None = None
 
@@ -225,8 +230,11 @@ class ClientSession(asyncio.Protocol):
             self._hold(device, line)
             return False
         self.queue.append(line)
+        self.queued_bytes += len(line)
         if self.min_interval_ns:
             self.next_ok_ns[device] = now_ns + self.min_interval_ns
+        if self.queued_bytes >= BATCH_WRITE_BYTES:
+            self.flush()  # may call pause_writing: the rest of the batch is then conflated
         return True
 
     def _hold(self, device: str, line: bytes) -> None:
@@ -265,6 +273,7 @@ class ClientSession(asyncio.Protocol):
         if self.queue:
             lines = self.queue
             self.queue = []
+            self.queued_bytes = 0
             self.counters["sent"] += len(lines)
             self._write_now(b"".join(lines))
 

@@ -18,7 +18,7 @@ from _socket_helpers import LineClient, TableController, run
 from arcball_hid import wire
 from arcball_hid.errors import ArcballHidError
 from arcball_hid.reports import Orientation
-from arcball_hid.server import Server, SocketInUse
+from arcball_hid.server import BATCH_WRITE_BYTES, Server, SocketInUse
 
 
 def sock_path(tmp_path):
@@ -245,6 +245,44 @@ def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(tmp_path
         await server.close()
 
     run(body(), timeout=60)
+
+
+def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(tmp_path):
+    """publish_batch with hundreds of orientations (the read after a long stall) to a
+    client that does not read and is not paused yet: its transport buffer stays within
+    the high-water mark plus BATCH_WRITE_BYTES and the rest of the batch is conflated
+    (one pending line), while a client that reads gets every line in order."""
+
+    async def body():
+        loop = asyncio.get_running_loop()
+        high_water = 16 * 1024
+        server = await start(tmp_path, names=("a",), high_water=high_water)
+        slow_sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        slow_sock.setblocking(False)
+        await loop.sock_connect(slow_sock, str(sock_path(tmp_path)))
+        await loop.sock_sendall(slow_sock, b'{"cmd":"subscribe"}\n')
+        while server.status()["subscribers"] < 1:
+            await asyncio.sleep(0.005)
+        (slow,) = server.sessions
+        # A small kernel send buffer on the server's side of the slow connection: the
+        # batch lands in the transport's buffer almost at once, as with a full socket.
+        slow.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        fast = await LineClient.open(sock_path(tmp_path))
+        await fast.recv()
+        await fast.send({"cmd": "subscribe"})
+        await fast.recv()
+        await fast.recv()
+        assert not slow.paused and slow.transport.get_write_buffer_size() == 0
+        n = 600  # about 70 kB of lines, in one batch
+        server.publish_batch([orient("a", (i + 1) * 125) for i in range(n)])
+        assert slow.transport.get_write_buffer_size() <= high_water + BATCH_WRITE_BYTES + 512  # a line < 512 B
+        assert slow.paused and len(slow.pending) == 1 and slow.counters["conflated"] > n // 2
+        assert [(await fast.recv())["seq"] for _ in range(n)] == list(range(1, n + 1))
+        slow_sock.close()
+        await fast.close()
+        await server.close()
+
+    run(body(), timeout=30)
 
 
 def test_rate_limited_subscriber_gets_latest_at_most_rate(tmp_path):
