@@ -9,9 +9,11 @@ Two ways, as the config's ``drag.mode`` says:
 
 ``Clutch`` is a pure state machine: the pipeline tells it the time, the
 buttons and whether (and how far) the position moved; it answers ``BEGIN``,
-``END`` or ``None``.  Call ``update`` per report and ``tick`` when time passes
-without reports (only ``tick`` and ``update`` can end a rest-timed drag).
-Nothing here raises.
+``END`` or ``None``.  A rest-timed drag ends at ``rest_end()`` (the time of its
+last motion + ``rest_ms``), whenever that is noticed: call ``tick(t_us)`` with
+``t_us`` the time of each report *before* ``update`` (the pipeline does), and
+whenever time passes without reports; ``tick`` then only says how soon the END
+is seen, never whether it happens.  Nothing here raises.
 """
 
 from __future__ import annotations
@@ -49,18 +51,28 @@ class Clutch:
                 return END
             return None
         if self.dragging:
+            # A drag that rested ``rest_ms`` before this report ended then: its motion
+            # (if any) is no part of it.  (Call ``tick`` first to let it begin the next.)
+            if self.tick(t_us) == END:
+                return END
             if moved:
                 self._t_motion = t_us
-                return None
-            return self.tick(t_us)
+            return None
         if displacement >= self.start_counts:
             self.dragging = True
             self._t_motion = t_us
             return BEGIN
         return None
 
+    def rest_end(self) -> int | None:
+        """When the clutch drag in progress ends if no motion comes first (its last
+        motion + ``rest_ms``); None without one (no drag, or a button drag)."""
+        if self.mode == "clutch" and self.dragging:
+            return self._t_motion + self.rest_us
+        return None
+
     def tick(self, t_us: int) -> str | None:
-        """Time passes: ``END`` when a clutch drag has rested for ``rest_ms``."""
+        """Time passes: ``END`` when a clutch drag has rested for ``rest_ms`` by ``t_us``."""
         if self.mode == "clutch" and self.dragging and t_us - self._t_motion >= self.rest_us:
             self.dragging = False
             return END

@@ -18,7 +18,10 @@ time always an argument):
   when the counts have not changed for ``settle_ms`` the output snaps to the
   exact position (so a gesture always ends exactly where the counts say, and a
   device at rest shows no drift at all).
-* Reports are the samples; ``tick`` only reads the clock for the settle rule.
+* Reports are the samples; ``tick`` only applies the settle rule, and does
+  so as of the time the rule fell due (not the tick's time), so that ticking
+  often, rarely or never (``Pipeline.feed`` ticks to each report's time
+  first) leaves the same state.
   The 1-euro filter's clock is the latest report's time: a reset at a tick
   (``reset(..., at_report=False)``, the settle snap in ``tick``) keeps it
   there.  A tick's time may run ahead of reports still to come (the daemon
@@ -195,17 +198,6 @@ class PositionFilter:
             self._t_raw = t_us
         if t_us > self._t_report:
             self._t_report = t_us
-        return self._update(t_us)
-
-    def tick(self, t_us: int) -> Cursor | None:
-        """Time passes without reports: the new output if the settle rule changed it, else None."""
-        if self._snapped:
-            return None
-        before = self.out
-        out = self._update(t_us, sample=False)
-        return out if out != before else None
-
-    def _update(self, t_us: int, sample: bool = True) -> Cursor:
         raw = self.raw
         still = t_us - self._t_raw >= self.settle_us
         hx, hy = self.band.filter(raw.x, raw.y, t_us)
@@ -220,12 +212,39 @@ class PositionFilter:
         target = self.frame.to_cursor(held)
         if not self.settings.enabled or (still and held == raw) or t_us - self._t_held >= self.settle_us:
             if not self._snapped or self.out != target:
-                self.euro.reset(target.x, target.y, t_us if sample else self._t_report)
+                self.euro.reset(target.x, target.y, t_us)
             self.out = target
             self._snapped = held == raw
             return target
         self._snapped = False
-        if sample:
-            x, y = self.euro.filter(target.x, target.y, t_us)
-            self.out = Cursor(x, y)
+        x, y = self.euro.filter(target.x, target.y, t_us)
+        self.out = Cursor(x, y)
         return self.out
+
+    def tick(self, t_us: int) -> Cursor | None:
+        """Time passes without reports: what the settle rule makes due by ``t_us``; the
+        new output if that changed it, else None.
+
+        ``settle_ms`` after the held position last changed, the output snaps to it
+        (the 1-euro forgets its lag); ``settle_ms`` after the counts last changed,
+        the dead band lets go and the output is exactly the counts.  Each happens as
+        of the time it fell due, so one late tick leaves what many early ones would.
+        """
+        if self._snapped:
+            return None
+        before = self.out
+        release = self._t_raw + self.settle_us
+        if t_us >= release:
+            raw = self.raw
+            if self.held != raw:
+                # The counts have stayed put inside the band: that is where the device rests.
+                self.band.reset(raw.x, raw.y)
+                self.held = raw
+                self._t_held = release
+        elif t_us - self._t_held < self.settle_us:
+            return None
+        target = self.frame.to_cursor(self.held)
+        self.euro.reset(target.x, target.y, self._t_report)
+        self.out = target
+        self._snapped = self.held == self.raw
+        return target if target != before else None

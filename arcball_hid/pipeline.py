@@ -14,6 +14,10 @@ the session began (so turning a knob back restores the orientation exactly).
 Rules:
 
 * Time is the report's ``t_us`` (or ``tick(t_us)``'s); nothing here reads a clock.
+  What time alone does (the clutch's rest ends a drag, the filter's settle
+  snap) happens as of the time it falls due, and ``feed`` first does whatever
+  fell due before its report: so the orientations do not depend on whether,
+  or how often, ``tick`` is called (replay never ticks, the daemon every 20 ms).
 * ``feed`` never raises for any report the decoder can produce, and no NaN is
   ever published (the Arcball ignores NaN positions; quaternions stay unit).
 * Constraint axis sets: ``view`` (screen x, y, z), ``body`` (the object's own
@@ -24,9 +28,10 @@ Rules:
 * Losses the transport reports go through ``note_losses`` into ``status()``.
 
 Call order: ``Pipeline(...)``, then ``feed(report)`` for every report in order
-of arrival, ``tick(t_us)`` when time passes without reports (the rest timeout
-of the clutch and the filter's settle rule need it), ``set_orientation``/
-``reset`` at any time.  ``feed_batch`` is ``feed`` on many reports at once.
+of arrival, ``tick(t_us)`` when time passes without reports (so that the end of
+a rested drag or a settle snap is published when it falls due, not at the next
+report), ``set_orientation``/``reset`` at any time.  ``feed_batch`` is ``feed``
+on many reports at once.
 """
 
 from __future__ import annotations
@@ -132,6 +137,7 @@ class Pipeline:
         Never raises for a report the decoder can produce.
         """
         t = report.t_us
+        self._due(t)  # first what time alone did since the last report (tick's work)
         self._t = t
         self.counters["reports"] += 1
         buttons = report.buttons
@@ -277,22 +283,48 @@ class Pipeline:
     # ------------------------------------------------------------ time and commands
 
     def tick(self, t_us: int) -> Orientation | None:
-        """Time passes without reports: settle the filter, end rested drags."""
+        """Time passes without reports: publish what fell due by ``t_us`` (the filter's
+        settle snap, the end of a rested drag), or None when nothing changed.
+
+        ``feed`` does the same work first, at each report's time, so ticks decide only
+        how soon such a change is published, never what it is.
+        """
         self._t = t_us
-        if self.tracker.kind is not None:
-            cur = self.filter.tick(t_us)
-            if cur is not None and self.arcball.dragging:
-                self.arcball.drag(cur.x, cur.y)
-            if self.clutch.tick(t_us) == END:
-                self._end(t_us)
-        if self.tracker.dials and self.encoder_clutch.tick(t_us) == END:
-            self._enc_base = self.tracker.dial_totals
-            self._enc_q0 = self.arcball.orientation
+        self._due(t_us)
         return self._publish(t_us)
+
+    def _due(self, t: int) -> None:
+        """What time alone does by ``t``, each step as of the time it fell due (not ``t``):
+        so one call at the next report leaves exactly what ticks every few ms would."""
+        if self.tracker.dials:
+            end = self.encoder_clutch.rest_end()
+            if end is not None and end <= t:
+                self._due_planar(end)  # what the cursor did before the knobs' rest ended
+                self.encoder_clutch.tick(end)
+                self._enc_base = self.tracker.dial_totals
+                self._enc_q0 = self.arcball.orientation
+        self._due_planar(t)
+
+    def _due_planar(self, t: int) -> None:
+        if self.tracker.kind is None:
+            return
+        end = self.clutch.rest_end()
+        if end is not None and end <= t:
+            self._settle(end)  # a settle snap due before the drag's end belongs to the drag
+            self.clutch.tick(end)
+            self._end(end)
+        self._settle(t)
+
+    def _settle(self, t: int) -> None:
+        cur = self.filter.tick(t)
+        if cur is not None and self.arcball.dragging:
+            self.arcball.drag(cur.x, cur.y)
 
     def set_orientation(self, q: tuple[float, float, float, float], t_us: int) -> Orientation:
         """Jump to ``q`` (renormalized; raises ArcballError for a zero or non-finite q).
-        A drag in progress goes on from ``q``."""
+        A drag in progress at ``t_us`` (after what fell due by then) goes on from ``q``."""
+        arcball.quat_normalize(q)  # raises before anything changes
+        self._due(t_us)
         self.arcball.set_orientation(q)
         self._enc_base = self.tracker.dial_totals
         self._enc_q0 = self.arcball.orientation
@@ -378,6 +410,7 @@ class Pipeline:
         rows = np.flatnonzero(valid)
         m = len(rows)
         fx, fy = self.tracker.fields
+        totals0 = (self.tracker.x.total, self.tracker.y.total)  # before the first row
         tx = self.tracker.x.add_batch(np.asarray(columns[fx])[rows])
         ty = self.tracker.y.add_batch(np.asarray(columns[fy])[rows])
         cxs, cys = self.frame.orient_batch(tx, ty)
@@ -418,10 +451,42 @@ class Pipeline:
         run = 0  # first row of the run in progress: a drag session, or rows between sessions
 
         (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy) = self._batch_state()
+         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_state()
         k = -1
         for t, mask, cx, cy in zip(times, masks, cxs, cys):
             k += 1
+            # ---- Pipeline._due, inlined: what fell due before this report, as of when it did
+            if dragging and not button_mode and t - t_motion >= rest_us:
+                # A rested clutch drag: the rows before close its run; the scalar _due ends it.
+                if k > run:
+                    q_rows[run:k] = self._drags(cur_x[run:k], cur_y[run:k])
+                run = k
+                (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_event(
+                    "due", t, buttons, Counts(rx, ry), Counts(rx, ry),
+                    (int(tx[k - 1]), int(ty[k - 1])) if k else totals0,
+                    (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
+                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
+            elif not snapped:
+                # PositionFilter.tick, inlined (a drag's Arcball sees this row's cursor anyway)
+                if t - t_raw >= settle:
+                    if hx != rx or hy != ry:
+                        bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
+                        hx, hy = rx, ry
+                        t_held = t_raw + settle
+                        gx = hx / scale
+                        gy = hy / y_scale
+                        if rotate:
+                            gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
+                    if enabled:
+                        et, ex, ey, edx, edy = t_rep, gx, gy, 0.0, 0.0
+                    ocx, ocy = gx, gy
+                    snapped = True
+                elif t - t_held >= settle:
+                    if enabled:
+                        et, ex, ey, edx, edy = t_rep, gx, gy, 0.0, 0.0
+                    ocx, ocy = gx, gy
+                    snapped = hx == rx and hy == ry
             if mask != prev_mask:
                 buttons = tuples.get(mask)
                 if buttons is None:
@@ -434,10 +499,10 @@ class Pipeline:
             cy -= oy
             if place and self._needs_place:
                 (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy) = self._batch_event(
+                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_event(
                     "place", t, buttons, Counts(cx, cy), Counts(cx, cy), (0, 0),
                     (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y))
+                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
             # ---- PositionFilter.feed, inlined (same operations in the same order)
             before_x, before_y = rx, ry
             moved = False  # the held (dead-banded) position changed: what the clutch calls motion
@@ -447,6 +512,8 @@ class Pipeline:
                 still = still_at_change
             else:
                 still = t - t_raw >= settle
+            if t > t_rep:
+                t_rep = t
             d = rx - bx
             if d:
                 if d > 0:
@@ -502,11 +569,9 @@ class Pipeline:
                     rest_x, rest_y = hx, hy
                     continue
             elif dragging:
-                event = None
+                event = None  # a rested drag ended above, before this row
                 if moved:
                     t_motion = t
-                elif t - t_motion >= rest_us:
-                    event = END
             elif max(abs(hx - rest_x), abs(hy - rest_y)) >= start_counts:
                 event = BEGIN
                 t_motion = t
@@ -520,10 +585,10 @@ class Pipeline:
                 run = k
                 dragging = event == BEGIN
                 (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, ox, oy) = self._batch_event(
+                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_event(
                     event, t, buttons, Counts(before_x, before_y), Counts(cx, cy), (int(tx[k]), int(ty[k])),
                     (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y))
+                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
                 if not dragging:
                     continue
             cur_x[k] = ocx
@@ -531,9 +596,7 @@ class Pipeline:
         if m > run:
             q_rows[run:m] = self._drags(cur_x[run:m], cur_y[run:m]) if dragging else self.arcball.orientation
         self._set_batch_state((rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                               et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y))
-        if m:
-            filt._t_report = max(filt._t_report, int(t_us[rows].max()))
+                               et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
         self._buttons = buttons
         if m < n:
             out[rows] = q_rows
@@ -554,7 +617,7 @@ class Pipeline:
     # feed_batch's loop state, as a tuple (this order) at the events that call the scalar methods:
     # raw x, y; dead band x, y, sx, sy, tx, ty; held x, y; held's cursor x, y; filter output x, y;
     # filter _t_raw, _t_held, _snapped; 1-euro _t, _x, _y, _dx, _dy; clutch dragging, _t_motion;
-    # _rest x, y; and (loaded only) the tracker origin in the sphere frame.
+    # _rest x, y; filter _t_report; and (loaded only) the tracker origin in the sphere frame.
 
     def _batch_state(self) -> tuple:
         """The pipeline's filter, clutch and rest state as feed_batch's loop tuple."""
@@ -564,12 +627,12 @@ class Pipeline:
         origin = self.frame.orient(Counts(self.tracker.origin_x, self.tracker.origin_y))
         return (*filt.raw, band.x, band.y, band.sx, band.sy, band.tx, band.ty, *filt.held,
                 *self.frame.to_cursor(filt.held), *filt.out, filt._t_raw, filt._t_held, filt._snapped,
-                *euro_state, clutch.dragging, clutch._t_motion, *self._rest, *origin)
+                *euro_state, clutch.dragging, clutch._t_motion, *self._rest, filt._t_report, *origin)
 
     def _set_batch_state(self, state: tuple) -> None:
         """Write feed_batch's loop tuple (without the origin) back into the pipeline's parts."""
         (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, _gx, _gy, ocx, ocy, t_raw, t_held, snapped,
-         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y) = state
+         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep) = state
         filt, band, euro, clutch = self.filter, self.filter.band, self.filter.euro, self.clutch
         filt.raw = Counts(rx, ry)
         band.x, band.y, band.sx, band.sy, band.tx, band.ty = bx, by, bsx, bsy, btx, bty
@@ -580,17 +643,25 @@ class Pipeline:
             euro._t, euro._x, euro._y, euro._dx, euro._dy = et, ex, ey, edx, edy
         clutch.dragging, clutch._t_motion = dragging, t_motion
         self._rest = Counts(rest_x, rest_y)
+        filt._t_report = t_rep
 
     def _batch_event(self, event: str, t: int, buttons: tuple[int, ...], before: Counts, counts: Counts,
                      totals: tuple[int, int], state: tuple) -> tuple:
-        """A tablet's first report ("place"), or a drag's BEGIN or END, at row time ``t`` of
-        feed_batch: the loop state goes into the parts, the scalar methods do what ``feed``
-        does, and the new loop state comes back."""
+        """A tablet's first report ("place"), a drag's BEGIN or END, or the end of a rested
+        clutch drag that fell due before the row ("due"), at row time ``t`` of feed_batch:
+        the loop state goes into the parts, the scalar methods do what ``feed`` does, and the
+        new loop state comes back.  ``totals``: the tracker's totals at which a return to
+        the center puts the origin (this row's, or the row before's for "due")."""
         self._set_batch_state(state)
         if event == "place":
             self._needs_place = False
             self.filter.reset(counts, t)
             self._rest = counts
+        elif event == "due":
+            self._due(t)
+            if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
+                # recenter() took the batch's final totals: the center is the last row's.
+                self.tracker.origin_x, self.tracker.origin_y = totals
         elif event == BEGIN:
             self._begin(t, buttons, before)
             if self.clutch.mode == "button":

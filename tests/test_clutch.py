@@ -38,3 +38,21 @@ def test_cancel():
     c.update(0, (), True, 5)
     c.cancel()
     assert not c.dragging and c.tick(10**9) is None
+
+
+def test_motion_after_the_rest_time_does_not_carry_the_rested_drag_on():
+    """The drag rested rest_ms before this report: it ended then, whatever the report moved."""
+    c = Clutch(DragSettings(mode="clutch", rest_ms=250, start_counts=3))
+    assert c.update(0, (), True, 5) == BEGIN
+    assert c.update(100_000, (), True, 9) is None      # motion: the rest starts again here
+    assert c.rest_end() == 350_000
+    assert c.update(350_000, (), True, 20) == END      # 250 ms later: ended, this motion is no part of it
+    assert not c.dragging and c.rest_end() is None
+    assert c.update(350_001, (), True, 20) == BEGIN    # the next report's motion begins the next drag
+
+
+def test_rest_end_only_for_a_clutch_drag():
+    assert Clutch(DragSettings(mode="clutch")).rest_end() is None
+    b = Clutch(DragSettings(mode="button", buttons=(1,)))
+    b.update(0, (1,), True, 0)
+    assert b.dragging and b.rest_end() is None

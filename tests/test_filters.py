@@ -115,3 +115,39 @@ def test_one_euro_lag_at_one_hertz_is_below_two_ms():
             speed = r * w / 2000
             lags.append(math.hypot(out.x - raw[0], out.y - raw[1]) / speed)
     assert sum(lags) / len(lags) < 0.002
+
+
+def filter_state(pf: PositionFilter) -> tuple:
+    band, euro = pf.band, pf.euro
+    return (pf.raw, pf.held, pf.out, pf._t_raw, pf._t_held, pf._snapped, pf._t_report,
+            tuple(getattr(band, s) for s in band.__slots__), tuple(getattr(euro, s) for s in euro.__slots__))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_one_late_tick_leaves_what_many_early_ticks_would(seed):
+    """The settle rule acts as of the time it falls due: ticking every millisecond between
+    reports, or once at the next report's time, leaves the same state (the 1-euro's too)."""
+    rng = random.Random(seed)
+    often, once = (PositionFilter(settings(dead_band=2, settle_ms=30.0), SensorFrame(2000.0)) for _ in range(2))
+    t, x, y = 0, 0, 0
+    for _ in range(3000):
+        step = rng.choice((1000,) * 8 + (10_000, 29_000, 31_000, 45_000, 200_000))
+        for tick in range(t + 1000, t + step, 1000):
+            often.tick(tick)
+        t += step
+        once.tick(t)
+        often.tick(t)
+        if rng.random() < 0.5:
+            x += rng.choice((-1, 1, 0, 0, 5, -7))
+            y += rng.choice((-1, 1, 0))
+        assert often.feed(Counts(x, y), t) == once.feed(Counts(x, y), t)
+        assert filter_state(often) == filter_state(once)
+
+
+def test_the_dead_band_lets_go_as_of_settle_ms_after_the_last_counts():
+    pf = PositionFilter(settings(dead_band=2, settle_ms=30.0), SensorFrame(2000.0))
+    pf.feed(Counts(2, 0), 2000)
+    assert pf.held == Counts(0, 0)
+    assert pf.tick(31_999) is None
+    assert pf.tick(500_000) == Cursor(2 / 2000, 0.0)  # late: still as of 2 + 30 ms
+    assert pf._t_held == 32_000
