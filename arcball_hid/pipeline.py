@@ -187,28 +187,33 @@ class Pipeline:
                 return name
         return self.settings.constraint.axes if self.persistent else None
 
-    def _arm(self, axis_set: str | None) -> None:
+    def _arm(self, axis_set: str | None, ball: arcball.Arcball | None = None) -> None:
+        """Set ``ball``'s (default: the pipeline's Arcball) constraint to ``axis_set``."""
+        ball = self.arcball if ball is None else ball
         if axis_set == "world":
-            self.arcball.axes = self.world_axes
+            ball.axes = self.world_axes
         elif axis_set == "config":
-            self.arcball.axes = self.settings.constraint.config_axes
+            ball.axes = self.settings.constraint.config_axes
         else:
-            self.arcball.axes = axis_set  # None, "view" or "body"
-        self.arcball.constrain = axis_set is not None
+            ball.axes = axis_set  # None, "view" or "body"
+        ball.constrain = axis_set is not None
 
     def hover_axis(self) -> tuple[float, float, float] | None:
         """The constraint axis (view frame) a drag starting now would pick, for the paper's
         highlighting of the nearest arc before the click; None when no constraint is armed.
-        During a drag: the drag's axis."""
-        if self.arcball.dragging:
-            return self.arcball.axis
+        During a drag: the drag's axis.  Changes no state (a getter: ``status`` calls it)."""
+        ball = self.arcball
+        if ball.dragging:
+            return ball.axis
         axis_set = self._armed_set(self._buttons)
         if axis_set is None:
             return None
-        self._arm(axis_set)
+        # A probe armed as the drag would arm the real one (same circle, wrap and orientation).
+        probe = arcball.Arcball(ball.center, ball.radius, ball.orientation, wrap=ball.wrap)
+        self._arm(axis_set, probe)
         start = self.frame.to_cursor(self._rest if self.clutch.mode == "clutch" else self.filter.raw)
-        index = self.arcball.nearest(start.x, start.y)
-        axes = self.arcball.current_axes()
+        index = probe.nearest(start.x, start.y)
+        axes = probe.current_axes()
         return None if index is None or axes is None else axes[index]
 
     def _begin(self, t: int, buttons: tuple[int, ...], before: Counts) -> None:

@@ -500,3 +500,18 @@ def test_hover_axis_highlights_the_arc_a_click_would_pick():
     assert pipe.status()["hover_axis"] == [0.0, 1.0, 0.0]
     d.report(buttons=(1, 2))
     assert pipe.arcball.dragging and pipe.hover_axis() == pipe.arcball.axis == (0.0, 1.0, 0.0)
+
+
+def test_status_changes_no_state():
+    """status() (hover_axis) is a getter: the Arcball's constraint stays as the last drag left it."""
+    settings = dataclasses.replace(load_profile("mouse"), counts_per_radius=2000.0, filter=CLEAN,
+                                   constraint=ConstraintSettings(view_button=2, persistent=True, axes="body"))
+    pipe = Pipeline("m", REL, settings)
+    d = Driver(pipe)
+    d.report(dx=600, dy=-300)
+    before = (pipe.arcball.axes, pipe.arcball.constrain, pipe.arcball.orientation, pipe.arcball.arc)
+    status = pipe.status()
+    assert status["hover_axis"] is not None               # a body axis is armed by the toggle
+    d.report(buttons=(2,))
+    assert pipe.status()["hover_axis"] == [0.0, 1.0, 0.0]  # the view modifier: y is nearest
+    assert (pipe.arcball.axes, pipe.arcball.constrain, pipe.arcball.orientation, pipe.arcball.arc) == before
