@@ -1,18 +1,22 @@
 """Coordinate spaces of the pointer stage, as distinct types (libinput's device_coords ...).
 
-The spaces, in the order a report goes through them:
+The spaces, in the order a report goes through them (``pipeline`` and
+``tracker`` do the going):
 
-``Counts``        integer device counts, in the *sensor's* frame as HID reports
-                  them (x right, **y down**).  Sums of counts stay integers.
-``Counts`` again  after ``SensorFrame.orient``: still integers, now in the
-                  sphere's frame (x right, **y up**), swapped/inverted as the
-                  config says.  Rotations by multiples of 90 degrees stay here.
-``Cursor``        the cursor position in radii of the virtual sphere (floats),
-                  x right, y up, measured from the circle's center; it may lie
-                  outside the circle (an unwrapped position).
-``Cursor``        after ``wrap_cursor``: the paper's wrap-around applied, inside
-                  or on the circle.
-``BallPoint``     the point on the unit sphere (``arcball.map_to_sphere``).
+``Counts``  integer device counts in the *sensor's* frame, as HID reports them
+            (x right, **y down**): the tracker's exact totals, less the origin
+            a return to the center set (``Tracker.raw_counts``).
+``Counts``  after ``SensorFrame.orient``: still integers, now in the sphere's
+            frame (x right, **y up**), swapped/inverted as the config says;
+            rotations by multiples of 90 degrees stay here.  The dead band
+            and the clutch's ``start_counts`` work in this space.
+``Cursor``  after ``SensorFrame.to_cursor``: the cursor in radii of the
+            virtual sphere (floats) from the circle's center, x right, y up;
+            other rotations happen here, on the sum.  It is unwrapped (it may
+            lie anywhere outside the circle).  The 1-euro filter works here,
+            and the pipeline hands it to ``Arcball.drag``, which applies the
+            paper's wrap-around (``arcball.wrap_point``) and maps it onto the
+            sphere (``arcball.map_to_sphere``) itself.
 
 Only ``SensorFrame.to_cursor`` turns integers into floats: the one place where
 rounding can happen, after all accumulation (so no count is ever lost).
@@ -25,8 +29,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-
-from arcball_hid import arcball
 
 
 class Counts(NamedTuple):
@@ -41,14 +43,6 @@ class Cursor(NamedTuple):
 
     x: float
     y: float
-
-
-class BallPoint(NamedTuple):
-    """A point on the unit sphere; x right, y up, z toward the viewer."""
-
-    x: float
-    y: float
-    z: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,18 +82,7 @@ class SensorFrame:
 
     def orient(self, c: Counts) -> Counts:
         """HID-frame counts -> sphere-frame counts (y up, swap, invert; integers stay integers)."""
-        x, y = c.x, -c.y  # HID y grows downward, the sphere's y upward
-        if self.swap_xy:
-            x, y = -y, -x  # swap the *sensor's* axes: its x (right) <-> its y (down)
-        if self.invert_x:
-            x = -x
-        if self.invert_y:
-            y = -y
-        turns = self.quarter_turns
-        if turns:
-            for _ in range(turns):
-                x, y = -y, x
-        return Counts(x, y)
+        return Counts(*self.orient_batch(c.x, c.y))
 
     def to_cursor(self, c: Counts | tuple[float, float]) -> Cursor:
         """Sphere-frame counts (from ``orient``, or a filtered float position) -> radii.
@@ -114,20 +97,11 @@ class SensorFrame:
             x, y = ca * x - sa * y, sa * x + ca * y
         return Cursor(x, y)
 
-    def from_cursor(self, cur: Cursor) -> tuple[float, float]:
-        """The inverse of ``to_cursor``: radii -> sphere-frame counts (floats)."""
-        x, y = cur.x, cur.y
-        if self.quarter_turns is None:
-            a = -math.radians(self.rotation_deg)
-            ca, sa = math.cos(a), math.sin(a)
-            x, y = ca * x - sa * y, sa * x + ca * y
-        return (x * self.counts_per_radius, y * self.y_counts_per_radius)
-
-    def orient_batch(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``orient`` on int64 column arrays (same integer results)."""
-        x, y = x, -y
+    def orient_batch(self, x: np.ndarray | int, y: np.ndarray | int) -> tuple[np.ndarray | int, np.ndarray | int]:
+        """``orient`` on int64 column arrays, or on two ints (``orient`` is this): negations only."""
+        x, y = x, -y  # HID y grows downward, the sphere's y upward
         if self.swap_xy:
-            x, y = -y, -x
+            x, y = -y, -x  # swap the *sensor's* axes: its x (right) <-> its y (down)
         if self.invert_x:
             x = -x
         if self.invert_y:
@@ -137,34 +111,3 @@ class SensorFrame:
             for _ in range(turns):
                 x, y = -y, x
         return x, y
-
-    def to_cursor_batch(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``to_cursor`` on column arrays (same float operations in the same order)."""
-        x = x.astype(np.float64) / self.counts_per_radius
-        y = y.astype(np.float64) / self.y_counts_per_radius
-        if self.quarter_turns is None:
-            a = math.radians(self.rotation_deg)
-            ca, sa = math.cos(a), math.sin(a)
-            x, y = ca * x - sa * y, sa * x + ca * y
-        return x, y
-
-
-def wrap_cursor(cur: Cursor) -> Cursor:
-    """The paper's wrap-around as a function of position: a cursor that left the
-    circle re-enters at the opposite point (``arcball.wrap_point``; see its docstring).
-
-    Being a pure function of the unwrapped position keeps the whole stage free of
-    hysteresis: the same counts always give the same sphere point.
-    """
-    x, y = arcball.wrap_point(cur.x, cur.y, (0.0, 0.0), 1.0)
-    return Cursor(x, y)
-
-
-def to_ball(cur: Cursor) -> BallPoint:
-    """Cursor (radii) -> point on the unit sphere (the paper's mapping)."""
-    return BallPoint(*arcball.map_to_sphere(cur.x, cur.y, (0.0, 0.0), 1.0))
-
-
-def counts_per_radius_from(cpi: int, radius_mm: float) -> float:
-    """Sensitivity from the sensor's CPI and the hand motion that should make one radius."""
-    return cpi * radius_mm / 25.4

@@ -64,12 +64,6 @@ class NoFilter:
         return None
 
 
-def smoothing_factor(cutoff_hz: float, dt_s: float) -> float:
-    """alpha of an exponential low-pass with cutoff ``cutoff_hz`` for a step of ``dt_s``."""
-    tau = 1.0 / (_TWO_PI * cutoff_hz)
-    return 1.0 / (1.0 + tau / dt_s)
-
-
 class OneEuroFilter:
     """The 1-euro filter on a 2-D position (positions in radii, speeds in radii/s).
 
@@ -103,7 +97,8 @@ class OneEuroFilter:
         if dt <= 0.0:
             return self._x, self._y  # no time passed (or a reordered report): keep the output
         self._t = t_us
-        # Velocity against the previous *filtered* value, as in the paper.
+        # Velocity against the previous *filtered* value, as in the paper.  Each alpha is the
+        # exponential low-pass's 1 / (1 + tau / dt) with tau = 1 / (2 pi cutoff).
         ad = 1.0 / (1.0 + 1.0 / (_TWO_PI * self.d_cutoff_hz * dt))
         self._dx += ad * ((x - self._x) / dt - self._dx)
         self._dy += ad * ((y - self._y) / dt - self._dy)

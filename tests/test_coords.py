@@ -1,4 +1,4 @@
-"""Coordinate spaces: counts -> cursor (radii) -> ball point, and the sensor frame."""
+"""Coordinate spaces: HID counts -> sphere-frame counts -> cursor (radii), and the sensor frame."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from arcball_hid.coords import BallPoint, Counts, Cursor, SensorFrame, counts_per_radius_from, to_ball, wrap_cursor
+from arcball_hid.coords import Counts, Cursor, SensorFrame
 
 ints = st.integers(-10**9, 10**9)
 
@@ -34,11 +34,15 @@ def test_orient_steps_are_integer(kw, expected):
     assert all(type(v) is int for v in got)
 
 
-@given(ints, ints, st.floats(-360, 360), st.booleans(), st.booleans(), st.booleans())
-def test_to_cursor_and_back(x, y, rot, swap, ix, iy):
+@given(ints, ints, st.floats(-360, 360) | st.sampled_from([90.0, -180.0, 270.0]), st.booleans(), st.booleans(),
+       st.booleans())
+def test_to_cursor_scales_then_rotates(x, y, rot, swap, ix, iy):
     frame = SensorFrame(1234.5, swap, ix, iy, rot)
     c = frame.orient(Counts(x, y))
-    back = frame.from_cursor(frame.to_cursor(c))
+    cur = frame.to_cursor(c)
+    # Undo the rotation (quarter turns were done on the integers), then the scale.
+    a = 0.0 if frame.quarter_turns is not None else -math.radians(rot)
+    back = ((math.cos(a) * cur.x - math.sin(a) * cur.y) * 1234.5, (math.sin(a) * cur.x + math.cos(a) * cur.y) * 1234.5)
     assert back[0] == pytest.approx(c.x, abs=1e-6 * (abs(x) + abs(y) + 1))
     assert back[1] == pytest.approx(c.y, abs=1e-6 * (abs(x) + abs(y) + 1))
 
@@ -56,26 +60,11 @@ def test_batch_forms_equal_scalar(rows, rot, swap):
     x = np.array([r[0] for r in rows], dtype=np.int64)
     y = np.array([r[1] for r in rows], dtype=np.int64)
     bx, by = frame.orient_batch(x, y)
-    cx, cy = frame.to_cursor_batch(bx, by)
     for i, (rx, ry) in enumerate(rows):
-        o = frame.orient(Counts(rx, ry))
-        assert (bx[i], by[i]) == o
-        assert (cx[i], cy[i]) == frame.to_cursor(o)
+        assert (bx[i], by[i]) == frame.orient(Counts(rx, ry))
 
 
-def test_wrap_reenters_at_opposite_point():
-    # 0.1 radius past the rim to the right re-enters 0.1 inside on the left.
-    w = wrap_cursor(Cursor(1.1, 0.0))
-    assert w.x == pytest.approx(-0.9) and w.y == 0.0
-    assert wrap_cursor(Cursor(0.3, 0.4)) == Cursor(0.3, 0.4)
-    # Twice round: 3.1 radii is 0.1 past the rim again, back on the left.
-    assert wrap_cursor(Cursor(3.1, 0.0)).x == pytest.approx(-0.9)
-
-
-def test_to_ball_and_sensitivity():
-    assert to_ball(Cursor(0.0, 0.0)) == BallPoint(0.0, 0.0, 1.0)
-    assert to_ball(Cursor(2.0, 0.0)) == BallPoint(1.0, 0.0, 0.0)
-    assert counts_per_radius_from(1000, 50.8) == pytest.approx(2000.0)
+def test_zero_counts_per_radius_is_refused():
     with pytest.raises(ValueError):
         SensorFrame(0.0)
 
@@ -83,5 +72,4 @@ def test_to_ball_and_sensitivity():
 def test_unequal_axis_scales():
     frame = SensorFrame(100.0, y_counts_per_radius=200.0)
     assert frame.to_cursor(Counts(100, 200)) == Cursor(1.0, 1.0)
-    assert frame.from_cursor(Cursor(1.0, 1.0)) == (100.0, 200.0)
     assert SensorFrame(5.0).y_counts_per_radius == 5.0

@@ -9,13 +9,16 @@ import pytest
 
 from arcball_hid.config import FilterSettings
 from arcball_hid.coords import Counts, Cursor, SensorFrame
-from arcball_hid.filters import DeadBand, NoFilter, OneEuroFilter, PositionFilter, smoothing_factor
+from arcball_hid.filters import DeadBand, NoFilter, OneEuroFilter, PositionFilter
 
 
-def test_smoothing_factor():
-    # tau = 1/(2 pi fc); alpha = 1/(1 + tau/dt)
-    assert smoothing_factor(1.0, 1.0) == pytest.approx(1 / (1 + 1 / (2 * math.pi)))
-    assert smoothing_factor(1e6, 1e-3) == pytest.approx(1.0, abs=1e-3)
+def test_one_euro_first_step_is_the_papers_low_pass():
+    """One step from rest: alpha = 1 / (1 + tau / dt), tau = 1 / (2 pi cutoff); at beta 0 the
+    cutoff is min_cutoff_hz."""
+    f = OneEuroFilter(min_cutoff_hz=1.0, beta=0.0, d_cutoff_hz=1.0)
+    f.reset(0.0, 0.0, 0)
+    x, _ = f.filter(1.0, 0.0, 1_000_000)  # dt = 1 s
+    assert x == pytest.approx(1 / (1 + 1 / (2 * math.pi)))
 
 
 def test_one_euro_smooths_slow_jitter_and_follows_fast_motion():
