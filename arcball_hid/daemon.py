@@ -151,6 +151,8 @@ class DeviceRunner:
         backend bug, which is logged rather than hanging the shutdown.
         """
         self._stopping = True
+        if self.source is not None:
+            self.source.deliver_to(None)  # no more reports into this runner while it stops
         tasks = [task for task in (self._tick_task, self._task) if task is not None]
         for task in tasks:
             task.cancel()

@@ -243,7 +243,10 @@ class SerialSource(Source):
                 self._queue.extend(reports)
         if replaced:
             self._mark_gone(f"{self.path}: the device sent a new descriptor")
-        elif self._wakeup is not None:
+        elif self._sink is None and self._wakeup is not None:
+            # Wake _connect (HELLO?) or _read (reports queued).  While pushing, events()
+            # waits only for the end of the connection: waking it per read would cost a
+            # task switch per read for nothing.
             self._wakeup.set()
 
     def _mark_gone(self, reason: str) -> None:
