@@ -44,6 +44,7 @@ from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
 from arcball_hid.pipeline import Pipeline  # noqa: E402
 from firmware_sim import Faults, Firmware, Trackball, gestures  # noqa: E402
 from firmware_sim.gestures import Gesture  # noqa: E402
+from firmware_sim.truth import true_orientations  # noqa: E402
 
 CPR = 2000  # counts per radius, as the goals state
 LEAD_S, TAIL_S = 0.1, 0.2  # rest before the press, rest with the button held at the end
@@ -108,23 +109,8 @@ def make_gesture(name: str, rate_hz: int, seed: int) -> Gesture:
 
 
 def reference(counts: np.ndarray, buttons: list[int]) -> list[tuple[float, float, float, float]]:
-    """Orientation of a plain Arcball on the true path, per report (the same drag rules:
-    motion reported with the button down belongs to the drag)."""
-    ball = arcball.Arcball(wrap=True)
-    out = []
-    prev = (0.0, 0.0)
-    for (cx, cy), b in zip(counts.tolist(), buttons):
-        cur = (cx / CPR, -cy / CPR)  # HID y down, sphere y up
-        if b & 1:
-            if not ball.dragging:
-                ball.begin(*prev)
-            ball.drag(*cur)
-        elif ball.dragging:
-            ball.drag(*prev)
-            ball.end()
-        out.append(ball.orientation)
-        prev = cur
-    return out
+    """Orientation of a plain Arcball on the true path, per report."""
+    return true_orientations(counts.tolist(), buttons, CPR)
 
 
 def settings(**kw):

@@ -21,6 +21,7 @@ from arcball_hid.hidspec.decode import PointerDecoder
 from arcball_hid.pipeline import Pipeline
 from firmware_sim import Faults, Firmware, Trackball, gestures
 from firmware_sim.gestures import Gesture
+from firmware_sim.truth import true_orientations
 
 CPR = 2000
 MODERATE = dict(drop=0.01, duplicate=0.005, reorder=0.001, corrupt=0.0167)
@@ -35,20 +36,7 @@ def framed(g: Gesture, lead: int = 100, tail: int = 200) -> Gesture:
 
 
 def reference(counts, buttons):
-    ball = arcball.Arcball(wrap=True)
-    out, prev = [], (0.0, 0.0)
-    for (cx, cy), b in zip(counts, buttons):
-        cur = (cx / CPR, -cy / CPR)
-        if b & 1:
-            if not ball.dragging:
-                ball.begin(*prev)
-            ball.drag(*cur)
-        elif ball.dragging:
-            ball.drag(*prev)
-            ball.end()
-        out.append(ball.orientation)
-        prev = cur
-    return out
+    return true_orientations(counts, buttons, CPR)
 
 
 def play(g: Gesture, absolute: bool, faults: dict, **settings):
