@@ -20,11 +20,12 @@ from __future__ import annotations
 import argparse
 import random
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from bench._timing import best_of  # noqa: E402
 
 import hidtools.hid  # noqa: E402
 
@@ -37,15 +38,6 @@ DESCRIPTORS = ("qemu-usb-mouse-5button", "microsoft-optical-mouse-tilt-wheel", "
 
 def load_hex(path: Path) -> bytes:
     return bytes.fromhex(" ".join(l for l in path.read_text().splitlines() if not l.startswith("#")))
-
-
-def best_of(fn, repeat: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def main() -> None:

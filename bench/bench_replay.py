@@ -37,6 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench._timing import best_of  # noqa: E402
+
 from arcball_hid.arcball import Arcball  # noqa: E402
 from arcball_hid.commands.replay import CHUNK, device_settings, q_lines, replay  # noqa: E402
 from arcball_hid.config import load_config  # noqa: E402
@@ -76,15 +78,6 @@ def generate(path: Path, descriptor: bytes, n: int, seed: int = 1) -> None:
         f.writelines(lines)
 
 
-def timed(fn, repeat: int = 1) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
 def hid_tools_rate(path: Path, sample: int) -> float:
     """hid-tools: its replay-style line parsing plus get_values on every field, per report."""
     import hidtools.hid
@@ -108,7 +101,7 @@ def hid_tools_rate(path: Path, sample: int) -> float:
             for field in report.fields:
                 field.get_values(data)
 
-    return len(lines) / timed(run)
+    return len(lines) / best_of(run, 1)
 
 
 def scalar_rate(rec: Recording, decoder_descriptor: bytes, name: str, settings, columns: dict, t_us: np.ndarray,
@@ -127,7 +120,7 @@ def scalar_rate(rec: Recording, decoder_descriptor: bytes, name: str, settings, 
                 pipe.feed(report)
             want[i] = pipe.orientation.q
 
-    seconds = timed(run)
+    seconds = best_of(run, 1)
     got = Pipeline(name, decoder.axes, settings).feed_batch({k: v[:sample] for k, v in columns.items()}, t_us[:sample])
     return len(raws) / seconds, bool(np.array_equal(got, want))
 
@@ -152,20 +145,20 @@ def main() -> None:
         size_mb = path.stat().st_size / 1e6
         print(f"generated {n} reports ({size_mb:.1f} MB) in {time.perf_counter() - t0:.1f} s: {path.name}")
 
-        plain = timed(lambda: len(path.read_bytes().splitlines()), 3)
+        plain = best_of(lambda: len(path.read_bytes().splitlines()), 3)
         ht = hid_tools_rate(path, min(args.hid_tools_sample, n))
 
         devnull = open(os.devnull, "w")
         err = io.StringIO()
-        full = timed(lambda: replay(path, devnull, err, progress=False), 3)
-        final = timed(lambda: replay(path, devnull, err, final=True, progress=False), 2)
-        events = timed(lambda: replay(path, devnull, err, events=True, progress=False), 2)
+        full = best_of(lambda: replay(path, devnull, err, progress=False), 3)
+        final = best_of(lambda: replay(path, devnull, err, final=True, progress=False), 2)
+        events = best_of(lambda: replay(path, devnull, err, events=True, progress=False), 2)
 
         rec = Recording.parse(path)
-        parse = timed(lambda: Recording.parse(path), 2)
+        parse = best_of(lambda: Recording.parse(path), 2)
         packed = rec.packed
         decoder = PointerDecoder(descriptor)
-        decode = timed(lambda: decoder.decode_packed(packed.flat, packed.starts, packed.lengths), 2)
+        decode = best_of(lambda: decoder.decode_packed(packed.flat, packed.starts, packed.lengths), 2)
         columns = decoder.decode_packed(packed.flat, packed.starts, packed.lengths)
         config = load_config(None)
         name, settings = device_settings(config, rec.infos[0], path)
@@ -189,14 +182,14 @@ def main() -> None:
             finally:
                 drag_seconds[0] += time.perf_counter() - t
 
-        pipe = timed(feed_all, 2)
+        pipe = best_of(feed_all, 2)
         Arcball.drag_batch = timed_drag_batch
         try:
             feed_all()
         finally:
             Arcball.drag_batch = real_drag_batch
         q = np.concatenate(qs)
-        text = timed(lambda: chunked(lambda a, b: q_lines(t_us[a:b], 0, q[a:b]), n), 2)
+        text = best_of(lambda: chunked(lambda a, b: q_lines(t_us[a:b], 0, q[a:b]), n), 2)
         scalar, same = scalar_rate(rec, descriptor, name, settings, columns, t_us, min(args.scalar_sample, n))
 
     rate = lambda s: n / s  # noqa: E731
