@@ -251,8 +251,11 @@ class DeviceRunner:
         pipeline, decoder = self.pipeline, self.decoder
         if pipeline is None:
             return
+        # Every change, negative ones too: a late (reordered) frame lowers the transport's
+        # count, and the pipeline must give that loss back, or its count would keep the
+        # high-water mark and miss as many later real losses.
         lost = self._source_lost()
-        if lost > self._lost_seen:
+        if lost != self._lost_seen:
             pipeline.note_losses(lost - self._lost_seen)
             self._lost_seen = lost
         out = []

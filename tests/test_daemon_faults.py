@@ -1,0 +1,124 @@
+"""The in-process daemon under faults: lost/late frames, a rejected pipeline, shutdown, SIGHUP.
+
+In-process ``Daemon`` (real Unix socket and real state file in a short
+temporary directory).  Devices are real: a ``serial:`` device on a real pty
+whose master this test writes firmware_sim's framed bytes to, one frame at a
+time, or the built-in ``sim`` (firmware_sim over a pty, read by the serial
+source).  Nothing is faked; where a test needs a write to be *in flight* at a
+chosen moment it gates the real ``StateFile.write`` (said in that test).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import pty
+import shutil
+import time
+import tty
+from dataclasses import replace
+
+import pytest
+
+from _daemon_helpers import short_dir
+from arcball_hid.config import Config, load_config
+from arcball_hid.daemon import Daemon, device_specs_to_config
+from firmware_sim import Firmware, Trackball, gestures
+from firmware_sim.faults import Faults
+
+DEADLINE_S = 10.0  # every wait below polls and gives up after this long (a failure, never a hang)
+
+
+@pytest.fixture
+def workdir():
+    d = short_dir()
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+def with_paths(config: Config, workdir) -> Config:
+    return replace(config, daemon=replace(config.daemon, socket=str(workdir / "d.sock"),
+                                          state_file=str(workdir / "state.json"), state_interval_ms=10))
+
+
+async def until(pred, what: str) -> None:
+    """Yield to the loop until ``pred()`` holds (AssertionError after DEADLINE_S)."""
+    deadline = time.monotonic() + DEADLINE_S
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.001)
+
+
+def frames_of(firmware: Firmware) -> tuple[bytes, list[bytes]]:
+    """A finite firmware's wire bytes -> (boot: sync byte + HELLO, [each later frame with its delimiter])."""
+    pieces = [p + b"\x00" for p in firmware.stream().split(b"\x00")[:-1]]
+    assert pieces[0] == b"\x00", "the firmware boots with a sync byte"
+    return pieces[0] + pieces[1], pieces[2:]
+
+
+# ---------------------------------------------------------------------------
+# C7: the pipeline's loss count follows the transport's, late frames included
+# ---------------------------------------------------------------------------
+
+
+async def _feed_frame_by_frame(workdir, firmware: Firmware) -> tuple[dict, dict]:
+    """Run the daemon on a ``serial:`` pty and write ``firmware``'s frames one read at a time.
+
+    Each frame is written only once the daemon has taken the previous one, so
+    the two frames of a reordered pair always arrive in two separate reads:
+    the daemon sees the transport's ``lost`` go up by one and then back down.
+    Returns (pipeline counters, transport counters) at the end.
+    """
+    master, slave = pty.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    config = with_paths(device_specs_to_config([f"dev=serial:{os.ttyname(slave)}"], load_config(None)), workdir)
+    daemon = Daemon(config)
+    await daemon.start()
+    try:
+        runner = daemon.devices["dev"]
+        boot, frames = frames_of(firmware)
+
+        def requested() -> bool:  # the source's GET_DESCRIPTOR: the port is open, so nothing is flushed
+            try:
+                return bool(os.read(master, 4096))
+            except BlockingIOError:
+                return False
+
+        await until(requested, "the source's GET_DESCRIPTOR")
+        os.write(master, boot)
+        await until(lambda: runner.state == "connected", "connected")
+        for frame in frames:
+            before = runner.source.counters["frames_ok"]
+            os.write(master, frame)
+            await until(lambda: runner.source.counters["frames_ok"] > before, "the frame to be read")
+        return dict(runner.pipeline.counters), dict(runner.source.counters)
+    finally:
+        await daemon.stop()
+        os.close(master)
+        os.close(slave)
+
+
+def _firmware(**faults) -> Firmware:
+    gesture = gestures.make("drag", 250, seed=1, duration_s=1.2)
+    return Firmware(Trackball(), gesture, Faults(seed=5, **faults), loop=False, record=True)
+
+
+def test_reordered_frames_give_their_losses_back(workdir):
+    """Reorder only: every 'lost' frame arrives late, so at the end nothing is lost, anywhere."""
+    firmware = _firmware(reorder=0.1)
+    pipeline, transport = asyncio.run(_feed_frame_by_frame(workdir, firmware))
+    assert firmware.injected["reordered"] >= 5  # the faults did strike
+    assert transport["reordered"] == firmware.injected["reordered"]
+    assert transport["lost"] == 0
+    assert pipeline["lost"] == 0
+
+
+def test_drops_and_reorders_give_the_transport_loss_count(workdir):
+    firmware = _firmware(reorder=0.1, drop=0.05)
+    pipeline, transport = asyncio.run(_feed_frame_by_frame(workdir, firmware))
+    assert firmware.injected["reordered"] >= 5 and firmware.injected["dropped"] >= 3
+    assert transport["lost"] == firmware.expected["lost"] == firmware.injected["dropped"]
+    assert pipeline["lost"] == transport["lost"]
