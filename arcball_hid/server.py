@@ -120,7 +120,14 @@ class ClientSession(asyncio.Protocol):
     def data_received(self, data: bytes) -> None:
         self.conn.receive_data(data)
         for event in self.conn.events_received():
-            self._handle(event)
+            try:
+                self._handle(event)
+            except Exception as exc:
+                # _handle answers every failure it foresees; anything left is a bug here. An
+                # exception leaving data_received would make asyncio tear the transport down,
+                # so answer it like a controller failure and keep the connection.
+                log.exception("handling %r failed", event)
+                self.conn.send(wire.Error(wire.INTERNAL, f"{type(exc).__name__}: {exc}", id=getattr(event, "id", None)))
         if self.transport is not None and not self.transport.is_closing():
             self._write_now(self.conn.data_to_send())
 
@@ -190,30 +197,34 @@ class ClientSession(asyncio.Protocol):
             conn.send(wire.Error(wire.INTERNAL, f"{type(exc).__name__}: {exc}", id=getattr(event, "id", None)))
 
     def _subscribe(self, event: wire.Subscribe) -> None:
+        """Apply a subscribe, or raise and leave the session as it was (every check and every
+        computation that can fail comes before the first assignment)."""
         server = self.server
         names = server.controller.device_names()
         if event.devices is None:
             chosen = names
-            self.all_devices = True
         else:
             unknown = [d for d in event.devices if d not in names]
             if unknown:
                 raise UnknownDevice(f"unknown device(s) {', '.join(map(repr, unknown))} (known: {', '.join(names)})")
             chosen = list(event.devices)
-            self.all_devices = False
+        # wire.Subscribe bounds rate to MIN_RATE_HZ..MAX_RATE_HZ, so this int is sane.
+        min_interval_ns = int(1e9 / event.rate) if event.rate else 0
+        # The current state first, so a viewer can draw at once.
+        states = [server.controller.orientation(name) for name in chosen]
+        try:
+            current = [wire.encode_orientation(o, server.seq.get(name, 0)) for name, o in zip(chosen, states)]
+        except ValueError as exc:  # NaN/inf from behind the controller: a bug there, not a bad request
+            raise RuntimeError(f"current orientation cannot be encoded: {exc}") from None
+        now = server._clock_ns()
+        self.all_devices = event.devices is None
         self.subscribed = frozenset(chosen)
-        self.min_interval_ns = int(1e9 / event.rate) if event.rate else 0
-        self.next_ok_ns.clear()
+        self.min_interval_ns = min_interval_ns
+        self.next_ok_ns = {name: now + min_interval_ns for name in chosen} if min_interval_ns else {}
         self.pending.clear()
         self.conn.send(wire.Ok("subscribe", tuple(chosen), id=event.id))
-        # The current state first, so a viewer can draw at once.
-        now = time.monotonic_ns()
-        for name in chosen:
-            o = server.controller.orientation(name)
-            line = wire.encode_orientation(o, server.seq.get(name, 0))
+        for line in current:
             self.conn.send_raw(line)
-            if self.min_interval_ns:
-                self.next_ok_ns[name] = now + self.min_interval_ns
 
     # -- the stream -------------------------------------------------------------
     def wants(self, device: str) -> bool:
@@ -256,7 +267,7 @@ class ClientSession(asyncio.Protocol):
         """Send what waits in ``pending`` as far as the rate limit and the buffer allow."""
         if self.transport is None or self.transport.is_closing():
             return
-        now = time.monotonic_ns()
+        now = self.server._clock_ns()
         for device in list(self.pending):
             if self.paused:
                 break
@@ -466,7 +477,7 @@ class Server:
 
     def status(self) -> dict[str, Any]:
         body: dict[str, Any] = {
-            "protocol": wire.PROTOCOL_VERSION,
+            "protocol": wire.SOCKET_PROTOCOL_VERSION,
             "version": __version__,
             "uptime": round((self._clock_ns() - self.started_ns) / 1e9, 3),
             "clients": len(self.sessions),

@@ -16,9 +16,13 @@ Call order, for either side::
 Rules:
 
 * Every line is a JSON object.  A line that is not (bad UTF-8, bad JSON, a
-  ``NaN``, a non-object, a command with bad arguments) becomes a ``BadRequest``
-  event (server side) or ``BadMessage`` event (client side); nothing raises,
-  and the following lines parse normally.
+  ``NaN``, nesting too deep to decode, a non-object, a command with bad
+  arguments, a number beyond the range of a double such as ``1e999`` or a
+  400-digit integer where a number is read) becomes a ``BadRequest`` event
+  (server side) or ``BadMessage`` event (client side); nothing raises, and
+  the following lines parse normally.
+* ``ServerConnection.send`` never raises either: a message that cannot be
+  encoded (a NaN from a bug upstream) is sent as an ``internal`` error reply.
 * A line longer than ``max_line_bytes`` (newline excluded) is a security limit,
   not a parse error: it produces one ``LineTooLong`` event and the connection
   is ``closed``; later data is ignored.  The I/O layer replies and hangs up.
@@ -35,14 +39,21 @@ from __future__ import annotations
 import abc
 import json
 import math
+import sys
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Union
 
+from arcball_hid.arcball import ArcballError, quat_normalize
 from arcball_hid.reports import Orientation
 
-PROTOCOL_VERSION = 1
+SOCKET_PROTOCOL_VERSION = 1
 DEFAULT_MAX_LINE_BYTES = 65536
+
+# subscribe's "rate" (Hz): below 1 mHz the interval (ns) stops being a sensible int, above
+# 1 MHz it is shorter than a loop iteration; both are refused rather than half applied.
+MIN_RATE_HZ = 1e-3
+MAX_RATE_HZ = 1e6
 
 Id = Union[str, int, float, bool, None]
 
@@ -60,6 +71,14 @@ def _reject_constant(name: str) -> float:
     raise ValueError(f"{name} is not valid JSON")
 
 
+# What can go wrong decoding one line: bad UTF-8/JSON (ValueError, UnicodeDecodeError is
+# one), a literal nested deeper than the decoder's stack (RecursionError).
+_DECODE_ERRORS = (ValueError, RecursionError)
+# What can go wrong reading fields of a decoded object: bad values (ValueError), an
+# integer literal beyond the float range meeting float() (OverflowError), wrong types.
+_FIELD_ERRORS = (ValueError, OverflowError, TypeError)
+
+
 def _loads(line: bytes) -> Any:
     return json.loads(line.decode("utf-8"), parse_constant=_reject_constant)
 
@@ -74,22 +93,43 @@ def _is_number(value: Any) -> bool:
 
 
 def _is_scalar_id(value: Any) -> bool:
-    return value is None or isinstance(value, (str, int, float, bool))
+    # A float id must be finite: 1e999 decodes to inf, which no JSON encoder can echo.
+    if isinstance(value, float):
+        return math.isfinite(value)
+    return value is None or isinstance(value, (str, int, bool))
+
+
+def _finite_float(value: Any, what: str) -> float:
+    """A JSON number as a finite float.  Raises ValueError naming ``what`` (bools are not numbers)."""
+    if not _is_number(value):
+        raise ValueError(f"{what} must be a number")
+    if isinstance(value, int) and abs(value) > sys.float_info.max:
+        # A long integer literal: float() would raise OverflowError.
+        raise ValueError(f"{what} is out of range (beyond a double)")
+    f = float(value)
+    if not math.isfinite(f):
+        # 1e999 and the like decode to inf (NaN/Infinity literals are refused by _loads).
+        raise ValueError(f"{what} is out of range (beyond a double)")
+    return f
 
 
 def validate_quaternion(value: Any) -> tuple[float, float, float, float]:
-    """``[w, x, y, z]`` -> a unit quaternion.  Raises ValueError saying what is wrong."""
+    """``[w, x, y, z]`` -> a unit quaternion.  Raises ValueError saying what is wrong.
+
+    Finite and non-zero is checked here; the scaling is ``arcball.quat_normalize``
+    (the project's one normalizer, exact for huge and subnormal components alike).
+    """
     if not isinstance(value, (list, tuple)) or len(value) != 4:
         raise ValueError("q must be a list of 4 numbers [w, x, y, z]")
     if not all(_is_number(c) for c in value):
         raise ValueError("q must hold numbers only")
-    comps = [float(c) for c in value]
-    if not all(math.isfinite(c) for c in comps):
-        raise ValueError("q must be finite")
-    norm = math.sqrt(sum(c * c for c in comps))
-    if not norm > 1e-12 or not math.isfinite(norm):
+    comps = [_finite_float(c, "q") for c in value]
+    if not any(comps):
         raise ValueError("q must not be zero")
-    w, x, y, z = (c / norm for c in comps)
+    try:
+        w, x, y, z = quat_normalize(comps)
+    except ArcballError as exc:  # unreachable for finite non-zero input; keep ValueError's message
+        raise ValueError(f"q: {exc}") from None
     return (w, x, y, z)
 
 
@@ -122,12 +162,15 @@ class Subscribe:
         elif devices is not None:
             if not isinstance(devices, list) or not all(isinstance(d, str) for d in devices):
                 raise ValueError("devices must be a list of device names")
+            if not devices:
+                # [] would subscribe to nothing and still count as a subscriber.
+                raise ValueError("devices must name at least one device (omit it for all devices)")
             devices = tuple(devices)
         rate = data.get("rate")
         if rate is not None:
-            if not _is_number(rate) or not math.isfinite(rate) or rate <= 0:
-                raise ValueError("rate must be a positive number of Hz")
-            rate = float(rate)
+            rate = _finite_float(rate, "rate")
+            if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+                raise ValueError(f"rate must be a number of Hz from {MIN_RATE_HZ:g} to {MAX_RATE_HZ:g}")
         return cls(devices=devices, rate=rate, id=data.get("id"))
 
     def to_json(self) -> dict[str, Any]:
@@ -257,7 +300,7 @@ def command_from_json(data: Any) -> Command:
         raise RequestError(UNKNOWN_CMD, f"unknown cmd {cmd!r} (known: {known})", ident)
     try:
         return cls.from_json(data)
-    except ValueError as exc:
+    except _FIELD_ERRORS as exc:
         raise RequestError(BAD_REQUEST, f"{cmd}: {exc}", ident) from None
 
 
@@ -277,9 +320,10 @@ class RequestError(ValueError):
 
 
 def _point(value: Any) -> tuple[float, float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 3 or not all(_is_number(c) for c in value):
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
         raise ValueError("a point must be 3 numbers")
-    return (float(value[0]), float(value[1]), float(value[2]))
+    x, y, z = (_finite_float(c, "a point") for c in value)
+    return (x, y, z)
 
 
 @dataclass(frozen=True, slots=True)
@@ -287,7 +331,7 @@ class Hello:
     """First line the server sends on every connection."""
 
     TYPE: ClassVar[str] = "hello"
-    protocol: int = PROTOCOL_VERSION
+    protocol: int = SOCKET_PROTOCOL_VERSION
     server: str = "arcball-hid"
     version: str = ""
     devices: tuple[str, ...] = ()
@@ -313,12 +357,15 @@ class Hello:
         devices = data.get("devices", [])
         if not isinstance(devices, list):
             raise ValueError("hello devices must be a list")
+        max_line = data.get("max_line_bytes", DEFAULT_MAX_LINE_BYTES)
+        if not isinstance(max_line, int) or isinstance(max_line, bool) or max_line <= 0:
+            raise ValueError("hello max_line_bytes must be a positive integer")
         return cls(
             protocol=protocol,
             server=str(data.get("server", "")),
             version=str(data.get("version", "")),
             devices=tuple(str(d) for d in devices),
-            max_line_bytes=int(data.get("max_line_bytes", DEFAULT_MAX_LINE_BYTES)),
+            max_line_bytes=max_line,
         )
 
 
@@ -371,8 +418,10 @@ class OrientationMessage:
         if not isinstance(device, str) or not isinstance(seq, int) or not _is_number(t):
             raise ValueError("orientation needs device (str), seq (int) and t (number)")
         q = data.get("q")
-        if not isinstance(q, list) or len(q) != 4 or not all(_is_number(c) for c in q):
+        if not isinstance(q, list) or len(q) != 4:
             raise ValueError("orientation q must be 4 numbers")
+        q = [_finite_float(c, "orientation q") for c in q]
+        t = _finite_float(t, "orientation t")
         arc = data.get("arc")
         if arc is not None:
             if not isinstance(arc, list) or len(arc) != 2:
@@ -630,9 +679,9 @@ class ServerConnection(_LineConnection):
     def _parse_line(self, line: bytes) -> Command | BadRequest:
         try:
             data = _loads(line)
-        except (ValueError, UnicodeDecodeError) as exc:
+        except _DECODE_ERRORS as exc:
             self.counters["bad"] += 1
-            return BadRequest(BAD_JSON, f"not a JSON line: {exc}")
+            return BadRequest(BAD_JSON, f"not a JSON line: {_describe(exc)}")
         try:
             return command_from_json(data)
         except RequestError as exc:
@@ -640,7 +689,25 @@ class ServerConnection(_LineConnection):
             return BadRequest(exc.code, exc.message, exc.id)
 
     def send(self, message: Message) -> None:
-        self._out.append(encode(message.to_json()))
+        """Queue ``message``.  Never raises: one that cannot be encoded (NaN or infinity, a bug
+        upstream) is replaced by an ``internal`` error reply carrying its id if that encodes."""
+        try:
+            line = encode(message.to_json())
+        except _FIELD_ERRORS as exc:
+            self.counters["unencodable"] = self.counters.get("unencodable", 0) + 1
+            ident = getattr(message, "id", None)
+            reply = Error(INTERNAL, f"reply could not be encoded: {exc}", ident if _is_scalar_id(ident) else None)
+            try:
+                line = encode(reply.to_json())
+            except _FIELD_ERRORS:  # the id itself cannot be encoded: answer without it
+                line = encode(Error(INTERNAL, f"reply could not be encoded: {exc}").to_json())
+        self._out.append(line)
+
+
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, RecursionError):
+        return "nested too deeply"
+    return str(exc)
 
 
 class ClientConnection(_LineConnection):
@@ -650,9 +717,9 @@ class ClientConnection(_LineConnection):
     def _parse_line(self, line: bytes) -> Message | BadMessage | UnknownMessage:
         try:
             data = _loads(line)
-        except (ValueError, UnicodeDecodeError) as exc:
+        except _DECODE_ERRORS as exc:
             self.counters["bad"] += 1
-            return BadMessage(f"not a JSON line: {exc}", line)
+            return BadMessage(f"not a JSON line: {_describe(exc)}", line)
         if not isinstance(data, dict) or not isinstance(data.get("type"), str):
             self.counters["bad"] += 1
             return BadMessage('a message must be an object with a "type"', line)
@@ -661,7 +728,7 @@ class ClientConnection(_LineConnection):
             return UnknownMessage(data)
         try:
             return cls.from_json(data)
-        except (ValueError, TypeError) as exc:
+        except _FIELD_ERRORS as exc:
             self.counters["bad"] += 1
             return BadMessage(f"{data['type']}: {exc}", line)
 

@@ -113,7 +113,7 @@ def test_get_set_reset_and_set_validation(tmp_path):
         pushed = await watcher.recv()
         assert pushed["q"] == [0.0, 0.0, 0.0, 1.0] and pushed["seq"] == 1
 
-        for bad in ([0, 0, 0, 0], [1, 2], "x", [1e308, 1e308, 0, 0]):
+        for bad in ([0, 0, 0, 0], [1, 2], "x", [10**400, 0, 0, 0]):  # [1e308, 1e308, 0, 0] is valid (normalizes)
             await c.send({"cmd": "set", "q": bad, "id": "bad"})
             err = await c.recv()
             assert err["type"] == "error" and err["error"] == "bad_request" and err["id"] == "bad"
@@ -415,6 +415,144 @@ def test_controller_failure_is_an_internal_error_reply_not_a_dropped_connection(
         assert err["error"] == "internal" and "boom" in err["message"] and err["id"] == 1
         await c.send({"cmd": "ping", "id": 2})
         assert (await c.recv())["id"] == 2
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+BIG_INT = "1" + "0" * 400  # a JSON integer beyond the range of a double
+
+
+def test_overflowing_numbers_get_error_replies_and_the_connection_stays(tmp_path):
+    """Review C1: ``id: 1e999`` (inf) and 400-digit integers used to tear the connection down."""
+
+    async def body():
+        server = await start(tmp_path)
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        lines = [
+            b'{"cmd":"ping","id":1e999}\n',
+            b'{"cmd":"set","id":2,"q":[' + BIG_INT.encode() + b',0,0,0]}\n',
+            b'{"cmd":"subscribe","id":3,"rate":' + BIG_INT.encode() + b"}\n",
+            b'{"cmd":"set","id":4,"q":[1e999,0,0,0]}\n',
+        ]
+        for i, line in enumerate(lines):
+            await c.send(line)
+            err = await c.recv()
+            assert err["type"] == "error" and err["error"] == "bad_request", err
+            assert err.get("id") == (None if i == 0 else i + 1)
+        await c.send({"cmd": "ping", "id": "alive"})
+        assert await c.recv() == {"type": "ok", "cmd": "ping", "devices": [], "id": "alive"}
+        assert server.status()["subscribers"] == 0
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_set_with_huge_finite_components_normalizes(tmp_path):
+    """Review C10/P1: [1e200, 1e200, 0, 0] is a valid direction, not "zero"."""
+
+    async def body():
+        server = await start(tmp_path)
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "set", "q": [1e200, 1e200, 0, 0], "id": 1})
+        reply = await c.recv()
+        assert reply["type"] == "orientation"
+        assert reply["q"] == pytest.approx([0.5**0.5, 0.5**0.5, 0.0, 0.0])
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+@pytest.mark.parametrize("request_", [{"rate": 1e-300}, {"rate": 1e300}, {"devices": []}, {"devices": ["nosuch"]}])
+def test_a_refused_subscribe_changes_nothing(tmp_path, request_):
+    """Review C2/C14: the error reply used to come with the stream anyway (half applied)."""
+
+    async def body():
+        server = await start(tmp_path)
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "subscribe", "id": 1, **request_})
+        err = await c.recv()
+        assert err["type"] == "error" and err["id"] == 1 and err["error"] in ("bad_request", "unknown_device")
+        assert server.status()["subscribers"] == 0
+        server.publish(orient(t_us=5))
+        await c.send({"cmd": "ping", "id": 2})
+        # The next line is the ping's reply: neither the current state nor the publish was streamed.
+        assert (await c.recv())["id"] == 2
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_a_refused_subscribe_keeps_the_previous_subscription(tmp_path):
+    async def body():
+        server = await start(tmp_path, names=("left", "right"))
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "subscribe", "devices": ["left"], "id": 1})
+        assert (await c.recv())["type"] == "ok"
+        assert (await c.recv())["device"] == "left"
+        await c.send({"cmd": "subscribe", "devices": ["right", "nosuch"], "id": 2})
+        assert (await c.recv())["error"] == "unknown_device"
+        server.publish(orient(device="right", t_us=1))
+        server.publish(orient(device="left", t_us=2))
+        msg = await c.recv()
+        assert msg["device"] == "left" and msg["t"] == 2 / 1e6
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_not_applied(tmp_path):
+    """A NaN from behind the controller (a bug) must not tear down the transport or half-subscribe."""
+
+    class NaNController(TableController):
+        def orientation(self, device):
+            return Orientation(t_us=0, device=device, q=(float("nan"), 0.0, 0.0, 1.0))
+
+    async def body():
+        server = Server(NaNController())
+        await server.listen_unix(sock_path(tmp_path))
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "get", "id": 1})
+        err = await c.recv()
+        assert err["error"] == "internal" and err["id"] == 1
+        await c.send({"cmd": "subscribe", "id": 2})
+        err = await c.recv()
+        assert err["error"] == "internal" and err["id"] == 2
+        assert server.status()["subscribers"] == 0
+        await c.send({"cmd": "ping", "id": 3})
+        assert (await c.recv())["id"] == 3
+        await c.close()
+        await server.close()
+
+    run(body())
+
+
+def test_sessions_use_the_servers_clock(tmp_path):
+    """Review C13: the rate limiter must compare times of one clock, the injected one."""
+    fake = {"now": 0}
+
+    async def body():
+        server = await start(tmp_path, clock_ns=lambda: fake["now"])
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        await c.send({"cmd": "subscribe", "rate": 10})
+        await c.recv()  # ok
+        await c.recv()  # the current state; the next message is due at fake time 0.1 s
+        fake["now"] = 200_000_000  # 0.2 s later on the server's clock
+        server.publish(orient(t_us=7))
+        # With time.monotonic_ns() in the session, "due" would be hours ahead of the fake clock.
+        msg = await c.recv(timeout=2.0)
+        assert msg["t"] == 7 / 1e6
         await c.close()
         await server.close()
 

@@ -74,7 +74,7 @@ def test_orientation_message_from_and_to_orientation():
 
 def test_hello_states_order_and_frame():
     line = json.loads(wire.encode(wire.Hello(devices=("a",)).to_json()))
-    assert line["type"] == "hello" and line["protocol"] == wire.PROTOCOL_VERSION == 1
+    assert line["type"] == "hello" and line["protocol"] == wire.SOCKET_PROTOCOL_VERSION == 1
     assert line["q_order"] == "wxyz" and "z toward viewer" in line["frame"]
 
 
@@ -256,3 +256,88 @@ def test_random_bytes_never_raise_and_every_line_is_one_event(chunks, limit):
     complete = [line for line in data.split(b"\n")[:-1] if line.strip()]
     assert len(events) == len(complete)
     assert all(isinstance(e, (wire.BadRequest, *wire.COMMANDS.values())) for e in events)
+
+
+BIG_INT = b"1" + b"0" * 400  # a JSON integer literal beyond the range of a float
+
+
+@pytest.mark.parametrize(
+    ("line", "code", "ident"),
+    [
+        (b'{"cmd": "ping", "id": 1e999}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "ping", "id": -1e999}', wire.BAD_REQUEST, None),
+        (b'{"cmd": "set", "id": 3, "q": [' + BIG_INT + b', 0, 0, 0]}', wire.BAD_REQUEST, 3),
+        (b'{"cmd": "set", "id": 3, "q": [1e999, 0, 0, 0]}', wire.BAD_REQUEST, 3),
+        (b'{"cmd": "subscribe", "id": 4, "rate": ' + BIG_INT + b"}", wire.BAD_REQUEST, 4),
+        (b'{"cmd": "subscribe", "id": 4, "rate": 1e999}', wire.BAD_REQUEST, 4),
+        (b'{"cmd": "subscribe", "id": 5, "rate": 1e-300}', wire.BAD_REQUEST, 5),
+        (b'{"cmd": "subscribe", "id": 5, "rate": 0.0001}', wire.BAD_REQUEST, 5),
+        (b'{"cmd": "subscribe", "id": 5, "rate": 1e7}', wire.BAD_REQUEST, 5),
+        (b'{"cmd": "subscribe", "id": 6, "devices": []}', wire.BAD_REQUEST, 6),
+        (b"[" * 5000 + b"]" * 5000, wire.BAD_JSON, None),  # nesting deeper than the decoder's stack
+    ],
+)
+def test_out_of_range_numbers_and_edge_cases_are_bad_requests_never_exceptions(line, code, ident):
+    """Structured edge cases the random-bytes property cannot produce (review C1, C2, C14)."""
+    server = wire.ServerConnection()
+    events = feed(server, line + b'\n{"cmd":"ping","id":"after"}\n')
+    assert len(events) == 2
+    bad, after = events
+    assert isinstance(bad, wire.BadRequest) and bad.error == code and bad.id == ident, bad
+    assert after == wire.Ping(id="after")
+    # The error reply itself must encode: an id that cannot be written back is not echoed.
+    server.send(bad.to_error())
+    assert server.data_to_send().endswith(b"\n")
+
+
+def test_rate_limits_are_inclusive():
+    for rate in (wire.MIN_RATE_HZ, wire.MAX_RATE_HZ):
+        (cmd,) = feed(wire.ServerConnection(), json.dumps({"cmd": "subscribe", "rate": rate}).encode() + b"\n")
+        assert cmd == wire.Subscribe(rate=float(rate))
+
+
+def test_a_huge_integer_id_is_echoed_exactly():
+    ident = int(BIG_INT)
+    (cmd,) = feed(wire.ServerConnection(), b'{"cmd": "ping", "id": ' + BIG_INT + b"}\n")
+    assert cmd == wire.Ping(id=ident)
+    server = wire.ServerConnection()
+    server.send(wire.Ok("ping", id=cmd.id))
+    assert feed(wire.ClientConnection(), server.data_to_send()) == [wire.Ok("ping", id=ident)]
+
+
+def test_server_send_never_raises_an_unencodable_message_becomes_an_internal_error():
+    server = wire.ServerConnection()
+    server.send(wire.OrientationMessage("sim", 1, 0.0, (float("nan"), 0.0, 0.0, 1.0), id=7))
+    server.send(wire.Ok("ping", id=float("inf")))
+    first, second = feed(wire.ClientConnection(), server.data_to_send())
+    assert first.error == wire.INTERNAL and first.id == 7
+    assert second.error == wire.INTERNAL and second.id is None
+
+
+@pytest.mark.parametrize(
+    "line",
+    [
+        b'{"type": "orientation", "device": "d", "seq": 1, "t": ' + BIG_INT + b', "q": [1, 0, 0, 0]}',
+        b'{"type": "orientation", "device": "d", "seq": 1, "t": 0, "q": [' + BIG_INT + b", 0, 0, 0]}",
+        b'{"type": "orientation", "device": "d", "seq": 1, "t": 1e999, "q": [1, 0, 0, 0]}',
+        b'{"type": "hello", "protocol": 1, "max_line_bytes": 1e999}',
+        b"[" * 5000 + b"]" * 5000,
+    ],
+)
+def test_client_side_out_of_range_numbers_are_bad_messages(line):
+    client = wire.ClientConnection()
+    events = feed(client, line + b'\n{"type":"ok","cmd":"ping"}\n')
+    assert isinstance(events[0], wire.BadMessage) and events[1] == wire.Ok("ping")
+
+
+def test_set_normalizes_without_overflow_or_underflow():
+    # The naive norm overflows to inf (and said "q must not be zero"); quat_normalize does not.
+    assert wire.validate_quaternion([1e200, 1e200, 0, 0]) == pytest.approx((math.sqrt(0.5), math.sqrt(0.5), 0, 0))
+    assert wire.validate_quaternion([1e200, 1e200, 1e200, 1e200]) == pytest.approx((0.5, 0.5, 0.5, 0.5))
+    assert wire.validate_quaternion([5e-324, 0, 0, 0]) == (1.0, 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="zero"):
+        wire.validate_quaternion([0, 0, 0, 0])
+    with pytest.raises(ValueError, match="finite|range"):
+        wire.validate_quaternion([float("inf"), 0, 0, 0])
+    with pytest.raises(ValueError, match="range"):
+        wire.validate_quaternion([10**400, 0, 0, 0])
