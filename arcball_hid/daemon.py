@@ -419,6 +419,8 @@ class Daemon:
         self.devices: dict[str, DeviceRunner] = {}
         self._stop = asyncio.Event()
         self._state_task: asyncio.Task[None] | None = None
+        self._state_wake = asyncio.Event()  # ends the state loop's wait early (stop)
+        self._state_stopping = False
         self._reloading = False
 
     # -- server.Controller ------------------------------------------------------
@@ -506,11 +508,16 @@ class Daemon:
         for runner in list(self.devices.values()):
             await runner.stop()
         if self._state_task is not None:
-            self._state_task.cancel()
+            # Not task.cancel(): that would not stop a write already running in its worker
+            # thread, and that older snapshot could then land after the flush below.  The
+            # loop ends by itself once its write (if any) is done.
+            self._state_stopping = True
+            self._state_wake.set()
             try:
                 await self._state_task
-            except asyncio.CancelledError:
-                pass
+            except Exception:  # a bug in the loop must not keep the final flush from running
+                log.exception("state loop failed")
+            self._state_task = None
         self.state.flush(time.monotonic_ns())
         await self.server.close()
         loop = asyncio.get_running_loop()
@@ -550,9 +557,22 @@ class Daemon:
             self._reloading = False
 
     async def _state_loop(self) -> None:
+        """Write the state file every interval while it changed, until ``stop()`` sets the flag.
+
+        Never cancelled: ``stop()`` wakes it and awaits it, so a write in flight
+        finishes before the final flush.
+        """
+        loop = asyncio.get_running_loop()
         interval = self.state.interval_ns / 1e9
-        while True:
-            await asyncio.sleep(interval)
+        while not self._state_stopping:
+            timer = loop.call_later(interval, self._state_wake.set)
+            try:
+                await self._state_wake.wait()
+            finally:
+                timer.cancel()
+            self._state_wake.clear()
+            if self._state_stopping:
+                return
             now = time.monotonic_ns()
             if self.state.due(now):
                 data = self.state.snapshot()

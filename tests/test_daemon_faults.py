@@ -11,9 +11,11 @@ chosen moment it gates the real ``StateFile.write`` (said in that test).
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import pty
 import shutil
+import threading
 import time
 import tty
 from dataclasses import replace
@@ -122,3 +124,51 @@ def test_drops_and_reorders_give_the_transport_loss_count(workdir):
     assert firmware.injected["reordered"] >= 5 and firmware.injected["dropped"] >= 3
     assert transport["lost"] == firmware.expected["lost"] == firmware.injected["dropped"]
     assert pipeline["lost"] == transport["lost"]
+
+
+# ---------------------------------------------------------------------------
+# C6: at shutdown the state loop's write in flight lands before the final flush
+# ---------------------------------------------------------------------------
+
+
+def test_stop_lets_the_state_write_in_flight_finish_before_the_final_flush(workdir):
+    """The real ``StateFile.write`` behind a gate: the state loop's worker-thread write of an
+    older snapshot is held until ``stop()`` has begun.  The file must end with the newest
+    orientation: the old write may land, but before the final flush, never after it."""
+    config = with_paths(device_specs_to_config([f"dev=serial:{workdir / 'absent'}"], load_config(None)), workdir)
+    older, newer = (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0)
+    gate, entered, finished = threading.Event(), threading.Event(), threading.Event()
+    held: list[bytes] = []
+
+    async def main() -> None:
+        daemon = Daemon(config)
+        real_write = daemon.state.write
+
+        def gated(data: bytes) -> bool:
+            if entered.is_set():
+                return real_write(data)
+            held.append(data)
+            entered.set()
+            gate.wait(DEADLINE_S)
+            try:
+                return real_write(data)
+            finally:
+                finished.set()
+
+        daemon.state.write = gated
+        await daemon.start()
+        daemon.set_orientation("dev", older)
+        await until(entered.is_set, "the state loop's write")
+        daemon.set_orientation("dev", newer)
+        stopping = asyncio.get_running_loop().create_task(daemon.stop())
+        # Long enough for a stop that does not wait for the write to finish without it
+        # (then the held write lands last); a correct stop is still waiting here.
+        await asyncio.wait([stopping], timeout=0.3)
+        gate.set()
+        await stopping
+        await until(finished.is_set, "the held write")
+
+    asyncio.run(main())
+    assert json.loads(held[0])["devices"]["dev"]["q"] == list(older)  # the write in flight was the older one
+    assert json.loads((workdir / "state.json").read_text())["devices"]["dev"]["q"] == list(newer)
+    assert sorted(p.name for p in workdir.iterdir() if p.name.startswith(".")) == []  # no temp file left
