@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 from arcball_hid.errors import FrameError
 
-PROTOCOL_VERSION = 1
+SERIAL_PROTOCOL_VERSION = 1
 DELIMITER = 0x00
 HEADER = struct.Struct("<BBII")  # version, type, seq, t_us
 CRC = struct.Struct("<I")
@@ -86,7 +86,7 @@ class Hello:
     name: str = ""
     vendor_id: int = 0
     product_id: int = 0
-    protocol: int = PROTOCOL_VERSION
+    protocol: int = SERIAL_PROTOCOL_VERSION
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,7 +183,7 @@ def _cobs_decode_blocks(data: bytes) -> bytes:
 # -- frames -------------------------------------------------------------------
 def frame_payload(frame_type: int, seq: int, t_us: int, body: bytes = b"") -> bytes:
     """The un-stuffed frame: header, body, CRC-32 (zlib.crc32) of header+body, little-endian."""
-    head = HEADER.pack(PROTOCOL_VERSION, frame_type, seq % SEQ_MOD, t_us % SEQ_MOD) + body
+    head = HEADER.pack(SERIAL_PROTOCOL_VERSION, frame_type, seq % SEQ_MOD, t_us % SEQ_MOD) + body
     return head + CRC.pack(zlib.crc32(head))
 
 
@@ -214,7 +214,7 @@ def _check_frame(payload: bytes) -> tuple[int, int, int, bytes]:
     if zlib.crc32(memoryview(payload)[:-CRC.size]) != int.from_bytes(payload[-CRC.size:], "little"):
         raise FrameError("CRC mismatch")
     version, frame_type, seq, t_us = HEADER.unpack_from(payload)
-    if version != PROTOCOL_VERSION:
+    if version != SERIAL_PROTOCOL_VERSION:
         raise UnsupportedFrame(f"unsupported protocol version {version}")
     return frame_type, seq, t_us, payload[HEADER_SIZE:-CRC.size]
 
@@ -239,7 +239,7 @@ def parse_frame(payload: bytes) -> Hello | InputReport | DescriptorRequest:
         descriptor = body[7 + name_len:]
         if len(descriptor) != desc_len:
             raise UnsupportedFrame(f"HELLO: descriptor length {desc_len} but {len(descriptor)} bytes follow")
-        return Hello(seq, t_us, bytes(descriptor), name, vendor_id, product_id, PROTOCOL_VERSION)
+        return Hello(seq, t_us, bytes(descriptor), name, vendor_id, product_id, SERIAL_PROTOCOL_VERSION)
     if frame_type == FrameType.GET_DESCRIPTOR:
         return DescriptorRequest(seq, t_us)
     raise UnsupportedFrame(f"unknown frame type 0x{frame_type:02x}")

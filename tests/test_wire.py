@@ -341,3 +341,11 @@ def test_set_normalizes_without_overflow_or_underflow():
         wire.validate_quaternion([float("inf"), 0, 0, 0])
     with pytest.raises(ValueError, match="range"):
         wire.validate_quaternion([10**400, 0, 0, 0])
+
+
+def test_the_serial_and_socket_protocol_versions_have_distinct_names():
+    """Review P3: one name for two protocols let a grep (or an import) mix them up."""
+    from arcball_hid import framing
+
+    assert wire.SOCKET_PROTOCOL_VERSION == 1 and framing.SERIAL_PROTOCOL_VERSION == 1
+    assert not hasattr(wire, "PROTOCOL_VERSION") and not hasattr(framing, "PROTOCOL_VERSION")
