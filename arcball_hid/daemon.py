@@ -421,7 +421,9 @@ class Daemon:
         self._state_task: asyncio.Task[None] | None = None
         self._state_wake = asyncio.Event()  # ends the state loop's wait early (stop)
         self._state_stopping = False
-        self._reloading = False
+        self._reload_task: asyncio.Task[None] | None = None
+        self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
+        self._stopping = False  # stop() began: no reload starts any more
 
     # -- server.Controller ------------------------------------------------------
     def device_names(self) -> list[str]:
@@ -497,14 +499,35 @@ class Daemon:
         self._stop.set()
 
     def request_reload(self) -> None:
-        if not self._reloading:
-            asyncio.get_running_loop().create_task(self.reload(), name="reload")
+        """SIGHUP: reload now, or once more right after the reload that is running.
+
+        HUPs that arrive during a reload are not dropped (the config may have changed
+        again after that reload read it); any number of them give one more reload.
+        """
+        if self._stopping:
+            return
+        self._reload_pending = True
+        if self._reload_task is None or self._reload_task.done():
+            self._reload_task = asyncio.get_running_loop().create_task(self._reload_while_pending(), name="reload")
+
+    async def _reload_while_pending(self) -> None:
+        while self._reload_pending:
+            self._reload_pending = False
+            await self.reload()
 
     async def wait(self) -> None:
         await self._stop.wait()
 
     async def stop(self) -> None:
         systemd.notify("STOPPING=1")
+        self._stopping, self._reload_pending = True, False
+        if self._reload_task is not None and not self._reload_task.done():
+            # A reload starts and stops devices: let its pass end (bounded by the runners'
+            # STOP_WAIT_S), so that no device it starts outlives the stop below.
+            try:
+                await self._reload_task
+            except Exception:  # logged; the shutdown goes on
+                log.exception("reload failed")
         for runner in list(self.devices.values()):
             await runner.stop()
         if self._state_task is not None:
@@ -529,32 +552,31 @@ class Daemon:
         log.info("stopped")
 
     async def reload(self) -> None:
-        """SIGHUP: re-read the config file; start/stop/restart the devices that changed."""
-        self._reloading = True
+        """One pass: re-read the config file; start/stop/restart the devices that changed.
+
+        Signals go through ``request_reload``, which never runs two passes at once.
+        """
         try:
-            try:
-                new = resolve_config(self.options)
-            except ArcballHidError as exc:
-                log.error("reload failed, keeping the running config: %s", exc)
-                return
-            if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
-                log.warning("reload: [daemon] settings other than log_level take effect after a restart")
-            logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
-            old = {d.name: d for d in self.config.devices}
-            fresh = {d.name: d for d in new.devices}
-            for name in list(self.devices):
-                if name not in fresh or fresh[name] != old.get(name):
-                    runner = self.devices.pop(name)
-                    self.state.update(name, runner.orientation.q)
-                    await runner.stop()
-            for name, dev in fresh.items():
-                if name not in self.devices:
-                    self._add_device(dev)
-            self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
-            log.info("reloaded devices=%s", ",".join(self.devices))
-            systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
-        finally:
-            self._reloading = False
+            new = resolve_config(self.options)
+        except ArcballHidError as exc:
+            log.error("reload failed, keeping the running config: %s", exc)
+            return
+        if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
+            log.warning("reload: [daemon] settings other than log_level take effect after a restart")
+        logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
+        old = {d.name: d for d in self.config.devices}
+        fresh = {d.name: d for d in new.devices}
+        for name in list(self.devices):
+            if name not in fresh or fresh[name] != old.get(name):
+                runner = self.devices.pop(name)
+                self.state.update(name, runner.orientation.q)
+                await runner.stop()
+        for name, dev in fresh.items():
+            if name not in self.devices:
+                self._add_device(dev)
+        self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
+        log.info("reloaded devices=%s", ",".join(self.devices))
+        systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
     async def _state_loop(self) -> None:
         """Write the state file every interval while it changed, until ``stop()`` sets the flag.

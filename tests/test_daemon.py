@@ -83,7 +83,8 @@ def test_serial_device_stream_commands_status_and_clean_stop(workdir, pty_device
                 c.get("nope")
             assert info.value.code == "unknown_device"
 
-        st = d.status()
+        # The clients above closed their sockets; the daemon counts them gone once it has read the EOF.
+        st = poll(lambda: (st := d.status())["clients"] == 1 and st, what="the closed clients to be gone")
         dev = st["devices"][0]
         assert dev["connected"] and dev["transport"]["frames_ok"] > 20 and dev["transport"]["corrupt"] == 0
         assert dev["counters"]["reports"] > 20 and dev["counters"]["published"] > 0

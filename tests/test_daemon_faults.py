@@ -24,7 +24,7 @@ import pytest
 
 from _daemon_helpers import short_dir
 from arcball_hid.config import Config, load_config
-from arcball_hid.daemon import Daemon, device_specs_to_config
+from arcball_hid.daemon import Daemon, Options, device_specs_to_config, resolve_config
 from firmware_sim import Firmware, Trackball, gestures
 from firmware_sim.faults import Faults
 
@@ -172,3 +172,51 @@ def test_stop_lets_the_state_write_in_flight_finish_before_the_final_flush(workd
     assert json.loads(held[0])["devices"]["dev"]["q"] == list(older)  # the write in flight was the older one
     assert json.loads((workdir / "state.json").read_text())["devices"]["dev"]["q"] == list(newer)
     assert sorted(p.name for p in workdir.iterdir() if p.name.startswith(".")) == []  # no temp file left
+
+
+# ---------------------------------------------------------------------------
+# C11: a SIGHUP during a reload is not dropped
+# ---------------------------------------------------------------------------
+
+
+def test_two_hups_during_a_reload_give_one_more_reload_with_the_newest_config(workdir, caplog):
+    """The config changes twice while a reload runs: the daemon must end on the newest one.
+
+    The two HUPs (``request_reload``, what the SIGHUP handler calls) are sent from
+    inside the first reload, at the moment it awaits the stop of the device it
+    replaces: the stop of that runner is wrapped to send them, then stops for real.
+    """
+    path = workdir / "config.toml"
+
+    def write_config(name: str) -> None:
+        path.write_text(f'[[device]]\nname = "{name}"\nurl = "serial:{workdir / name}"\n')
+
+    write_config("one")
+    options = Options(config_path=str(path), socket=str(workdir / "d.sock"), state_file=str(workdir / "state.json"))
+
+    async def main() -> list[str]:
+        daemon = Daemon(resolve_config(options), options)
+        await daemon.start()
+        try:
+            runner = daemon.devices["one"]
+            real_stop = runner.stop
+
+            async def stop_with_hups() -> None:
+                write_config("three")
+                daemon.request_reload()
+                daemon.request_reload()
+                await real_stop()
+
+            runner.stop = stop_with_hups
+            write_config("two")
+            with caplog.at_level("INFO", logger="arcball_hid.daemon"):
+                daemon.request_reload()
+                await until(lambda: list(daemon.devices) == ["three"], "the newest config")
+                await until(lambda: daemon._reload_task.done(), "the reloads to end")
+            return list(daemon.devices)
+        finally:
+            await daemon.stop()
+
+    assert asyncio.run(main()) == ["three"]
+    reloads = [r.getMessage() for r in caplog.records if r.getMessage().startswith("reloaded")]
+    assert reloads == ["reloaded devices=two", "reloaded devices=three"]  # the two HUPs: one more reload
