@@ -25,6 +25,7 @@ daemon raises ``ConnectionError``/``OSError``; a receive timeout raises
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import socket
 from collections import deque
@@ -34,7 +35,7 @@ from typing import Any
 
 from arcball_hid import wire
 from arcball_hid.errors import ArcballHidError
-from arcball_hid.paths import default_socket_path
+from arcball_hid.paths import default_socket_path, parse_hostport
 
 
 # The server's lines are trusted more than a client's: a status with many devices may be long.
@@ -51,15 +52,27 @@ class RequestFailed(ArcballHidError):
 
 
 def _parse_address(address: str | Path | None) -> tuple[str, Any]:
+    """``None`` (the default socket), a path, ``unix:PATH`` or ``tcp:HOST:PORT`` -> (kind, address).
+    Raises ArcballHidError for a malformed ``tcp:`` address."""
     if address is None:
         return "unix", str(default_socket_path())
     text = str(address)
     if text.startswith("tcp:"):
-        host, _, port = text[4:].rpartition(":")
-        return "tcp", (host.strip("[]") or "127.0.0.1", int(port))
+        try:
+            return "tcp", parse_hostport(text[4:], default_host="127.0.0.1")
+        except ValueError:
+            raise ArcballHidError(f"{text!r}: expected tcp:HOST:PORT with a port 1..65535, e.g. tcp:127.0.0.1:7878") from None
     if text.startswith("unix:"):
         text = text[5:]
     return "unix", text
+
+
+def describe_address(kind: str, address: Any) -> str:
+    """Where a client connects, for messages: the socket path, or ``tcp:HOST:PORT``."""
+    if kind == "tcp":
+        host, port = address
+        return f"tcp:[{host}]:{port}" if ":" in host else f"tcp:{host}:{port}"
+    return str(address)
 
 
 class _Core:
@@ -108,13 +121,29 @@ class Client:
         max_line_bytes: int = CLIENT_MAX_LINE_BYTES,
     ) -> None:
         self.kind, self.address = _parse_address(address)
-        self.timeout = timeout
-        self._core = _Core(max_line_bytes)
         self._sock: socket.socket | None = None
+        self._timeout = timeout
+        self._core = _Core(max_line_bytes)
 
     @property
     def hello(self) -> wire.Hello | None:
         return self._core.hello
+
+    @property
+    def where(self) -> str:
+        """The resolved address (socket path or ``tcp:HOST:PORT``), for messages."""
+        return describe_address(self.kind, self.address)
+
+    @property
+    def timeout(self) -> float | None:
+        """Seconds a connect or a receive may block (None: forever).  Setting it applies at once."""
+        return self._timeout
+
+    @timeout.setter
+    def timeout(self, value: float | None) -> None:
+        self._timeout = value
+        if self._sock is not None:
+            self._sock.settimeout(value)
 
     def connect(self) -> wire.Hello:
         family = socket.AF_UNIX if self.kind == "unix" else socket.AF_INET6 if ":" in self.address[0] else socket.AF_INET
@@ -215,6 +244,11 @@ class AsyncClient:
     def hello(self) -> wire.Hello | None:
         return self._core.hello
 
+    @property
+    def where(self) -> str:
+        """The resolved address (socket path or ``tcp:HOST:PORT``), for messages."""
+        return describe_address(self.kind, self.address)
+
     async def connect(self) -> wire.Hello:
         if self.kind == "unix":
             opener = asyncio.open_unix_connection(self.address)
@@ -232,10 +266,10 @@ class AsyncClient:
     async def close(self) -> None:
         if self._writer is not None:
             self._writer.close()
-            try:
+            # The daemon may have gone first (reset, broken pipe): the connection is closed
+            # either way, which is all close() promises.
+            with contextlib.suppress(OSError):
                 await self._writer.wait_closed()
-            except OSError:
-                pass
             self._writer = None
 
     async def __aenter__(self) -> AsyncClient:

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from arcball_hid.errors import ConfigError
+from arcball_hid.paths import parse_hostport
 from arcball_hid.reports import DeviceInfo
 
 
@@ -101,10 +102,11 @@ class DaemonConfig:
 
     def __post_init__(self) -> None:
         if self.tcp:
-            host, sep, port = self.tcp.rpartition(":")
-            if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-                raise ValueError("tcp: expected \"host:port\" with a port 1..65535, e.g. \"127.0.0.1:7878\"")
-            if not self.tcp_allow_remote and host.strip("[]") not in ("127.0.0.1", "::1", "localhost"):
+            try:
+                host, _port = parse_hostport(self.tcp)
+            except ValueError:
+                raise ValueError("tcp: expected \"host:port\" with a port 1..65535, e.g. \"127.0.0.1:7878\"") from None
+            if not self.tcp_allow_remote and host not in ("127.0.0.1", "::1", "localhost"):
                 raise ValueError("tcp: host must be 127.0.0.1, ::1 or localhost unless tcp_allow_remote = true")
 
 

@@ -461,8 +461,10 @@ class Daemon:
             d = self.config.daemon
             await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group)
         if self.config.daemon.tcp:
-            host, _, port = self.config.daemon.tcp.rpartition(":")
-            await self.server.listen_tcp(host.strip("[]"), int(port), allow_remote=self.config.daemon.tcp_allow_remote)
+            from arcball_hid.paths import parse_hostport  # the one HOST:PORT reader (config checked it)
+
+            host, port = parse_hostport(self.config.daemon.tcp)
+            await self.server.listen_tcp(host, port, allow_remote=self.config.daemon.tcp_allow_remote)
         for dev in self.config.devices:
             self._add_device(dev)
         self._state_task = asyncio.get_running_loop().create_task(self._state_loop(), name="state")

@@ -15,6 +15,7 @@ Rules (the XDG Base Directory spec, as every desktop daemon reads it):
 Both functions take the environment as an argument (default ``os.environ``) so
 tests never need to patch the process environment.  Nothing here touches the
 file system; ``ensure_private_dir`` is the one helper that does, for the server.
+``parse_hostport`` is the one reader of ``HOST:PORT`` (config, daemon, client).
 """
 
 from __future__ import annotations
@@ -62,6 +63,22 @@ def default_config_path(environ: Mapping[str, str] | None = None) -> Path:
     config_home = env.get("XDG_CONFIG_HOME", "")
     base = Path(config_home) if config_home else Path(env.get("HOME") or Path.home()) / ".config"
     return base / STATE_DIR_NAME / "config.toml"
+
+
+def parse_hostport(text: str, *, default_host: str = "") -> tuple[str, int]:
+    """``"HOST:PORT"`` -> ``(host, port)``; the one parser for the config, the daemon and the client.
+
+    The port is the part after the last colon, so an IPv6 host works with or
+    without brackets (``[::1]:7878``, ``::1:7878``); brackets are removed from
+    the host.  An empty host is ``default_host``, and refused when that is
+    empty too.  Raises ValueError saying what was expected.
+    """
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]") or default_host
+    # isdigit also accepts "²" and other non-ASCII digits that int() refuses.
+    if not sep or not host or not (port.isascii() and port.isdigit()) or not 0 < int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT with a port 1..65535 (e.g. 127.0.0.1:7878), got {text!r}")
+    return host, int(port)
 
 
 def _fallback_socket_dir() -> Path:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import json
 
 import pytest
 
 from _socket_helpers import TableController, ThreadedServer, run
 from arcball_hid.client import AsyncClient, Client, RequestFailed
+from arcball_hid.errors import ArcballHidError
 from arcball_hid.reports import Orientation
 from arcball_hid.server import Server
 
@@ -105,3 +107,64 @@ def test_async_client_over_tcp():
         await server.close()
 
     asyncio.run(asyncio.wait_for(body(), 20))
+
+
+def cli(capsys, *args: str) -> tuple[int, str, str]:
+    """The real CLI entry point, in this process."""
+    from arcball_hid.cli import main
+
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.mark.parametrize("command", ["ctl", "subscribe"])
+def test_a_malformed_tcp_address_is_a_message_not_a_traceback(command, capsys):
+    """Review C10: ``--socket tcp:nohost`` raised ValueError from int('nohost')."""
+    args = ["--socket", "tcp:nohost"] + (["get"] if command == "ctl" else [])
+    code, _, err = cli(capsys, command, *args)
+    assert code == 2
+    assert "tcp:HOST:PORT" in err and "Traceback" not in err
+    with pytest.raises(ArcballHidError, match="tcp:HOST:PORT"):
+        Client("tcp:127.0.0.1:notaport")
+
+
+@pytest.mark.parametrize("command", ["ctl", "subscribe"])
+def test_cannot_reach_names_the_resolved_socket_path(command, tmp_path, monkeypatch, capsys):
+    """Review C10: "at the default socket" told a newcomer nothing; the path is what they need."""
+    missing = tmp_path / "nobody-here.sock"
+    monkeypatch.setenv("ARCBALL_HID_SOCKET", str(missing))
+    code, _, err = cli(capsys, command, *(["get"] if command == "ctl" else []))
+    assert code == 1
+    assert str(missing) in err and "default socket" in err
+
+
+def test_ctl_set_normalizes_huge_components(served, capsys):
+    """Review C10/P1: ``ctl set 1e200 1e200 0 0`` said "q must not be zero" (the norm overflowed)."""
+    code, out, err = cli(capsys, "ctl", "--socket", str(served.path), "set", "1e200", "1e200", "0", "0")
+    assert code == 0, err
+    assert json.loads(out)["q"] == pytest.approx([0.5**0.5, 0.5**0.5, 0.0, 0.0])
+    code, _, err = cli(capsys, "ctl", "--socket", str(served.path), "set", "0", "0", "0", "0")
+    assert code == 2 and "zero" in err
+
+
+@pytest.mark.timeout(10)
+def test_client_timeout_property_applies_to_the_connected_socket(served):
+    """Review R3: subscribe.py set client._sock's timeout itself; the property does it now.
+    (Connected with no timeout: if setting one did not reach the socket, the read would hang.)"""
+    with Client(served.path, timeout=None) as c:
+        c.timeout = 0.05
+        assert c.timeout == 0.05
+        c.subscribe()  # ok and the current state arrive; then nothing is published
+        with pytest.raises(TimeoutError):
+            for _ in range(10):
+                next(c.messages())
+        c.timeout = None
+        assert c.timeout is None
+
+
+def test_tcp_addresses_share_one_parser():
+    assert Client("tcp:[::1]:7878").address == ("::1", 7878)
+    assert Client("tcp::7878").address == ("127.0.0.1", 7878)
+    assert Client("tcp:localhost:1").where == "tcp:localhost:1"
+    assert Client("tcp:[::1]:7878").where == "tcp:[::1]:7878"

@@ -2,7 +2,15 @@
 
 from pathlib import Path
 
-from arcball_hid.paths import default_config_path, default_socket_path, default_state_path, ensure_private_dir
+import pytest
+
+from arcball_hid.paths import (
+    default_config_path,
+    default_socket_path,
+    default_state_path,
+    ensure_private_dir,
+    parse_hostport,
+)
 
 
 def test_socket_env_wins():
@@ -55,3 +63,28 @@ def test_a_fallback_socket_dir_open_to_others_is_refused(tmp_path, monkeypatch):
     sock.parent.chmod(0o755)  # as if another process had made it first
     with pytest.raises(PermissionError, match="not a private directory"):
         ensure_private_dir(sock)
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("127.0.0.1:7878", ("127.0.0.1", 7878)),
+        ("localhost:1", ("localhost", 1)),
+        ("[::1]:65535", ("::1", 65535)),
+        ("::1:7878", ("::1", 7878)),
+    ],
+)
+def test_parse_hostport(text, expected):
+    assert parse_hostport(text) == expected
+
+
+@pytest.mark.parametrize("text", ["nohost", "127.0.0.1:", "127.0.0.1:0", "127.0.0.1:65536", "h:port", ":7878", "h:٣", ""])
+def test_parse_hostport_refuses_with_the_expected_form(text):
+    with pytest.raises(ValueError, match="expected HOST:PORT"):
+        parse_hostport(text)
+
+
+def test_parse_hostport_default_host():
+    assert parse_hostport(":7878", default_host="127.0.0.1") == ("127.0.0.1", 7878)
+    with pytest.raises(ValueError):
+        parse_hostport("nohost", default_host="127.0.0.1")

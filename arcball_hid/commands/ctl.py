@@ -1,7 +1,9 @@
 """``arcball-hid ctl get|set|reset|status``: send one command to the running daemon, print the reply.
 
 The reply is printed as the protocol's JSON (``status`` indented for reading).
-Exit status: 0 ok, 1 the daemon is not reachable or answered with an error.
+Exit status: 0 ok, 1 the daemon is not reachable (the message names the
+socket path it tried) or answered with an error, 2 a malformed ``--socket`` or
+``set`` quaternion.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import json
 import sys
 
 from arcball_hid import wire
+from arcball_hid.errors import ArcballHidError
 
 NAME = "ctl"
 HELP = "send a command to the running daemon: get, set, reset, status"
@@ -34,16 +37,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from arcball_hid.client import Client, RequestFailed
 
+    q = None
+    if args.action == "set":
+        # Checked before connecting: a bad quaternion is a usage error whether or not a daemon runs.
+        try:
+            q = wire.validate_quaternion([args.w, args.x, args.y, args.z])
+        except ValueError as exc:
+            print(f"arcball-hid ctl set: {exc}", file=sys.stderr)
+            return 2
     try:
-        with Client(args.socket) as client:
+        client = Client(args.socket)
+    except ArcballHidError as exc:  # a malformed tcp: address
+        print(f"arcball-hid ctl: --socket {exc}", file=sys.stderr)
+        return 2
+    try:
+        with client:
             if args.action == "get":
                 reply = client.get(args.device).to_json()
-            elif args.action == "set":
-                try:
-                    q = wire.validate_quaternion([args.w, args.x, args.y, args.z])
-                except ValueError as exc:
-                    print(f"arcball-hid ctl set: {exc}", file=sys.stderr)
-                    return 2
+            elif q is not None:
                 reply = client.set(q, args.device).to_json()
             elif args.action == "reset":
                 reply = client.reset(args.device).to_json()
@@ -55,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"arcball-hid ctl {args.action}: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
-        print(f"arcball-hid ctl: cannot reach the daemon at {args.socket or 'the default socket'}: {exc}",
-              file=sys.stderr)
+        how = "" if args.socket else " (the default socket; --socket or $ARCBALL_HID_SOCKET choose another)"
+        print(f"arcball-hid ctl: cannot reach the daemon at {client.where}{how}: {exc}", file=sys.stderr)
         return 1
     print(json.dumps(reply, separators=(",", ":")))
     return 0

@@ -19,6 +19,7 @@ import time
 from collections.abc import Sequence
 
 from arcball_hid import wire
+from arcball_hid.errors import ArcballHidError
 
 NAME = "subscribe"
 HELP = "print the live orientation stream of a running daemon"
@@ -82,21 +83,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from arcball_hid.client import Client
 
-    if args.rate is not None and not args.rate > 0:
-        print("arcball-hid subscribe: --rate must be positive", file=sys.stderr)
+    if args.rate is not None and not wire.MIN_RATE_HZ <= args.rate <= wire.MAX_RATE_HZ:
+        print(f"arcball-hid subscribe: --rate must be from {wire.MIN_RATE_HZ:g} to {wire.MAX_RATE_HZ:g} Hz",
+              file=sys.stderr)
         return 2
     deadline = time.monotonic() + args.duration if args.duration > 0 else None
     timeout = min(1.0, args.duration) if deadline else None
     try:
         client = Client(args.socket, timeout=timeout if timeout else 5.0)
+    except ArcballHidError as exc:  # a malformed tcp: address
+        print(f"arcball-hid subscribe: --socket {exc}", file=sys.stderr)
+        return 2
+    try:
         client.connect()
     except OSError as exc:
-        print(f"arcball-hid subscribe: cannot connect to the daemon at {args.socket or 'the default socket'}: {exc}",
-              file=sys.stderr)
+        how = "" if args.socket else " (the default socket; --socket or $ARCBALL_HID_SOCKET choose another)"
+        print(f"arcball-hid subscribe: cannot connect to the daemon at {client.where}{how}: {exc}", file=sys.stderr)
         return 1
+    # Connected with a bounded timeout; now receive with the stream's own (None: block).
     client.timeout = timeout
-    if client._sock is not None:
-        client._sock.settimeout(timeout)
     shown = 0
     out = sys.stdout
     try:
