@@ -35,6 +35,7 @@ set / reset, status); nothing here knows about sources or pipelines.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import errno
 import grp
 import ipaddress
@@ -390,12 +391,12 @@ class Server:
             await server.wait_closed()
         self._servers.clear()
         for path, dev, ino in self._unix_paths:
-            try:
+            # Gone already, or its directory with it: there is nothing left to clean up, and
+            # shutdown must go on for the other paths.
+            with contextlib.suppress(OSError):
                 st = os.stat(path)
                 if (st.st_dev, st.st_ino) == (dev, ino):  # still ours: do not remove a successor's
                     path.unlink()
-            except OSError:
-                pass
         self._unix_paths.clear()
 
     # -- used by sessions -------------------------------------------------------

@@ -10,6 +10,7 @@ daemon with real devices.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from typing import Any
 
@@ -70,10 +71,9 @@ class LineClient:
 
     async def close(self) -> None:
         self.writer.close()
-        try:
+        # Tests close after the server may have hung up (line_too_long): closed is closed.
+        with contextlib.suppress(OSError):
             await self.writer.wait_closed()
-        except OSError:
-            pass
 
 
 def run(coro, timeout: float = 20.0):

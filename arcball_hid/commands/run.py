@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import sys
 
 from arcball_hid.commands.subscribe import FORMATS, format_message
@@ -67,10 +68,10 @@ def run(args: argparse.Namespace) -> int:
                     sys.stdout.flush()
 
         if args.duration > 0:
-            try:
-                await asyncio.wait_for(show(), args.duration)
-            except asyncio.TimeoutError:
-                pass
+            # --duration ending the stream is how a bounded --show run finishes, not an error.
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(args.duration):
+                    await show()
         else:
             await show()
 
