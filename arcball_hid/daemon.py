@@ -206,12 +206,15 @@ class DeviceRunner:
         try:
             self.decoder = PointerDecoder(event.info.report_descriptor)
             settings = self.config.settings_for(event.info)
-        except (DescriptorError, ConfigError) as exc:
+            # Inside the try: a descriptor (or settings) the pipeline cannot scale, e.g. counts
+            # per radius that are not finite, is this device's problem, not a bug to restart
+            # on; a restart would only fail the same way every RESTART_DELAY_S.
+            self.pipeline = Pipeline(self.name, self.decoder.axes, settings, orientation=self.orientation.q)
+        except (DescriptorError, ConfigError, ValueError) as exc:
             self.decoder = self.pipeline = None
             self.state, self.reason = "unusable", str(exc)
             log.error("device=%s name=%r unusable: %s", self.name, event.info.name, exc)
             return
-        self.pipeline = Pipeline(self.name, self.decoder.axes, settings, orientation=self.orientation.q)
         self._lost_seen = self._source_lost()
         self.state, self.reason = "connected", ""
         log.info(

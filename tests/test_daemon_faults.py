@@ -23,7 +23,7 @@ from dataclasses import replace
 import pytest
 
 from _daemon_helpers import short_dir
-from arcball_hid.config import Config, load_config
+from arcball_hid.config import Config, config_from_dict, load_config
 from arcball_hid.daemon import Daemon, Options, device_specs_to_config, resolve_config
 from firmware_sim import Firmware, Trackball, gestures
 from firmware_sim.faults import Faults
@@ -220,3 +220,35 @@ def test_two_hups_during_a_reload_give_one_more_reload_with_the_newest_config(wo
     assert asyncio.run(main()) == ["three"]
     reloads = [r.getMessage() for r in caplog.records if r.getMessage().startswith("reloaded")]
     assert reloads == ["reloaded devices=two", "reloaded devices=three"]  # the two HUPs: one more reload
+
+
+# ---------------------------------------------------------------------------
+# C4: a device the pipeline cannot use ends "unusable", not in a restart loop
+# ---------------------------------------------------------------------------
+
+
+def test_a_device_the_pipeline_rejects_is_unusable_not_restarted(workdir, caplog):
+    """The built-in sim (firmware_sim over a real pty) with a radius so large that its counts
+    per radius overflow to infinity: the config accepts it, ``Pipeline`` refuses it with a
+    ValueError.  The device must end in the logged "unusable" state, never restart."""
+    table = {"name": "ball", "url": "sim?gesture=rest&rate=125", "radius_mm": 1e308}
+    config = with_paths(config_from_dict({"device": [table]}, path="test"), workdir)
+
+    async def main() -> dict:
+        daemon = Daemon(config)
+        await daemon.start()
+        try:
+            runner = daemon.devices["ball"]
+            await until(lambda: runner.state == "unusable" or runner.counters["errors"], "the device to settle")
+            return daemon.status()["devices"][0]
+        finally:
+            await daemon.stop()
+
+    with caplog.at_level("INFO", logger="arcball_hid.daemon"):
+        status = asyncio.run(main())
+    assert status["counters"]["errors"] == 0
+    assert status["state"] == "unusable" and "counts_per_radius" in status["reason"]
+    assert "pipeline" not in status
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("unusable" in m and "counts_per_radius" in m for m in messages)
+    assert not any("restarting" in m for m in messages)
