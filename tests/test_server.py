@@ -557,3 +557,22 @@ def test_sessions_use_the_servers_clock(tmp_path):
         await server.close()
 
     run(body())
+
+
+def test_no_pass_only_exception_handlers_in_the_socket_modules():
+    """Review P3: a handler whose whole body is ``pass`` hides why an error is fine to drop."""
+    import ast
+    from pathlib import Path
+
+    import arcball_hid
+
+    pkg = Path(arcball_hid.__file__).parent
+    files = [pkg / n for n in ("wire.py", "server.py", "client.py", "paths.py")]
+    files += [pkg / "commands" / n for n in ("ctl.py", "subscribe.py", "run.py")]
+    files.append(Path(__file__).parent / "_socket_helpers.py")
+    offenders = []
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ExceptHandler) and all(isinstance(s, ast.Pass) for s in node.body):
+                offenders.append(f"{path.name}:{node.lineno}")
+    assert offenders == []
