@@ -34,6 +34,7 @@ Rules:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import gc
 import json
 import logging
@@ -196,8 +197,8 @@ class DeviceRunner:
                 log.exception("device=%s failed; restarting in %.1fs", self.name, RESTART_DELAY_S)
                 try:
                     await self.source.close()
-                except Exception:
-                    pass
+                except Exception as close_exc:  # the restart goes on: the next open starts afresh
+                    log.warning("device=%s close after the failure failed too: %r", self.name, close_exc)
                 await asyncio.sleep(RESTART_DELAY_S)
 
     # -- events -----------------------------------------------------------------
@@ -550,10 +551,10 @@ class Daemon:
         await self.server.close()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-            try:
+            # The errors _install_signals tolerates: handlers that were never installed
+            # (not the main thread, or a loop without signal support) need no removal.
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
                 loop.remove_signal_handler(sig)
-            except (NotImplementedError, RuntimeError, ValueError):
-                pass
         log.info("stopped")
 
     async def reload(self) -> None:
@@ -629,10 +630,10 @@ async def run_daemon(
     finally:
         if extra is not None and not extra.done():
             extra.cancel()
-            try:
-                await extra
-            except (asyncio.CancelledError, Exception):
-                pass
+            # asyncio.wait, not await: it raises neither the companion's cancellation nor
+            # its error (that one is re-raised below, after the stop), and a cancellation
+            # of run_daemon itself still goes through.
+            await asyncio.wait([extra])
         await daemon.stop()
     if extra is not None and not extra.cancelled() and extra.exception() is not None:
         raise extra.exception()  # type: ignore[misc]

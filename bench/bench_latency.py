@@ -45,6 +45,7 @@ spinning core on this shared 2-core machine).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import selectors
@@ -276,11 +277,9 @@ def collector_main(mode: str, sock: str, n: int, seconds: float) -> int:
     time.sleep(0.3)
     for s in socks:  # drop the hello, the ok and the initial state
         s.setblocking(False)
-        try:
+        with contextlib.suppress(BlockingIOError):  # raised once the socket is drained: the goal
             while s.recv(1 << 20):
-                pass
-        except BlockingIOError:
-            pass
+                continue
     print("ready", flush=True)
     until = time.monotonic_ns() + int(seconds * 1e9)
     if mode == "count":

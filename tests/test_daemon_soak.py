@@ -8,6 +8,7 @@ receiving a gap-free, NaN-free stream and the daemon must keep answering.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -33,8 +34,10 @@ def test_chaotic_clients_do_not_disturb_a_good_subscriber():
     def chaos(seed: int) -> None:
         rng = random.Random(seed)
         while not stop.is_set():
-            try:
-                s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            # A chaos client's connection may be closed under it (over-long line) or time out
+            # while it does not read: expected, it starts a new one.  The good subscriber is
+            # what the test checks.
+            with contextlib.suppress(OSError), socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
                 s.settimeout(2)
                 s.connect(str(d.socket))
                 for _ in range(rng.randint(1, 20)):
@@ -53,9 +56,6 @@ def test_chaotic_clients_do_not_disturb_a_good_subscriber():
                         s.sendall(b'{"cmd":"status"}\n{"cmd":"get"}\n{"cmd":"reset"}\n')
                     else:
                         time.sleep(rng.random() * 0.05)  # a slow reader: read nothing for a while
-                s.close()
-            except OSError:
-                pass
 
     def good() -> None:
         try:

@@ -12,6 +12,7 @@ The daemon now cancels once; the device task must end *cancelled*, every time.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import pty
 import shutil
@@ -36,15 +37,12 @@ def _chatter(master: int, stop: threading.Event) -> None:
     while not stop.is_set():
         t_us += 125
         try:
-            os.write(master, encoder.input_report(t_us, report))
-        except BlockingIOError:
-            pass
-        except OSError:
+            with contextlib.suppress(BlockingIOError):  # the pty is full: this report is lost, as on a busy link
+                os.write(master, encoder.input_report(t_us, report))
+            with contextlib.suppress(BlockingIOError):  # no request waiting
+                os.read(master, 4096)  # the source's GET_DESCRIPTOR requests: drain them
+        except OSError:  # the test closed the pty: done
             return
-        try:
-            os.read(master, 4096)  # the source's GET_DESCRIPTOR requests: drain them
-        except BlockingIOError:
-            pass
         time.sleep(0.0002)
 
 
