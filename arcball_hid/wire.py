@@ -290,7 +290,7 @@ def command_from_json(data: Any) -> Command:
         raise RequestError(BAD_REQUEST, "a command must be a JSON object", None)
     ident = data.get("id")
     if not _is_scalar_id(ident):
-        raise RequestError(BAD_REQUEST, "id must be a string, number, boolean or null", None)
+        raise RequestError(BAD_REQUEST, "id must be a string, a finite number, a boolean or null", None)
     cmd = data.get("cmd")
     if not isinstance(cmd, str):
         raise RequestError(BAD_REQUEST, 'a command needs a "cmd" string', ident)
