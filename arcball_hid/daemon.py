@@ -282,6 +282,21 @@ class DeviceRunner:
         return int(self.source.counters.get("lost", 0)) if self.source is not None else 0
 
     async def _tick_loop(self) -> None:
+        # Can the estimated device time run ahead of reports that are already readable?
+        # Checked, and no (not beyond the loop's own work since its last select):
+        # * A long stall (device silent, or this process not scheduled): when the loop
+        #   wakes, one select sees both the readable port and the overdue timer; reader
+        #   callbacks run before timers in that iteration, so the backlog is read (and
+        #   _last_t_us/_last_host_ns moved to its newest report) before this task resumes.
+        #   A backlog over one read (64 KiB) leaves reports stamped after _last_t_us,
+        #   and the estimate is then only microseconds past it.
+        # * A reconnect: until the new connection's first report the estimate is in the
+        #   old connection's time base, but the pipeline is new and has nothing due
+        #   (reports queued before Connected are fed in _on_connected, before any tick).
+        # A report that arrives during the loop's own work is read right after this tick;
+        # Pipeline.feed takes a report stamped before a tick as a new sample.  Only a
+        # report held up in transit longer than rest_ms (a port stall) can arrive after a
+        # tick ended its drag: it was not readable, and no estimate made here can wait for it.
         while True:
             await asyncio.sleep(TICK_INTERVAL_S)
             if self.pipeline is not None:
