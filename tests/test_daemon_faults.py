@@ -19,6 +19,7 @@ import threading
 import time
 import tty
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -252,3 +253,27 @@ def test_a_device_the_pipeline_rejects_is_unusable_not_restarted(workdir, caplog
     messages = [r.getMessage() for r in caplog.records]
     assert any("unusable" in m and "counts_per_radius" in m for m in messages)
     assert not any("restarting" in m for m in messages)
+
+
+# ---------------------------------------------------------------------------
+# No handler that drops an error without saying why
+# ---------------------------------------------------------------------------
+
+
+def test_no_pass_only_exception_handlers_in_the_daemon_its_bench_and_tests():
+    """A handler whose whole body is ``pass`` hides why the error is fine to drop:
+    ``contextlib.suppress`` with the reason beside it, or real handling, instead."""
+    import ast
+
+    import arcball_hid
+
+    root = Path(arcball_hid.__file__).parent.parent
+    files = [root / "arcball_hid" / "daemon.py", root / "arcball_hid" / "state.py",
+             root / "bench" / "bench_latency.py", root / "tests" / "_daemon_helpers.py"]
+    files += sorted((root / "tests").glob("test_daemon*.py")) + [root / "tests" / "test_state.py"]
+    offenders = []
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ExceptHandler) and all(isinstance(s, ast.Pass) for s in node.body):
+                offenders.append(f"{path.name}:{node.lineno}")
+    assert len(files) >= 9 and offenders == []
