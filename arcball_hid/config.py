@@ -181,11 +181,12 @@ class EncoderSettings:
 class PointerSettings:
     """The pointer stage of one device: counts -> cursor -> Arcball (pipeline.py)."""
 
-    cpi: int = _setting(1000, "sensor counts per inch (used when counts_per_radius = 0)", min=1)
+    # Upper bounds far past any real sensor or hand, so the counts per radius stay finite.
+    cpi: int = _setting(1000, "sensor counts per inch (used when counts_per_radius = 0)", min=1, max=1_000_000)
     radius_mm: float = _setting(50.8, "how far the hand moves for one radius of the virtual sphere",
-                                min=0.0, min_exclusive=True)
+                                min=0.0, min_exclusive=True, max=10_000.0)
     counts_per_radius: float = _setting(0.0, "counts for one radius; 0 = cpi * radius_mm / 25.4 "
-                                        "(tablets: 0 = half the shorter side)", min=0.0)
+                                        "(tablets: 0 = half the shorter side)", min=0.0, max=1e12)
     swap_xy: bool = _setting(False, "exchange the sensor's x and y")
     invert_x: bool = _setting(False, "reverse x (after the swap)")
     invert_y: bool = _setting(False, "reverse y (after the swap; HID y down is already turned up)")
@@ -269,6 +270,11 @@ def _type_name(tp: Any) -> str:
     return {bool: "boolean", int: "integer", float: "number", str: "string"}.get(tp, str(tp))
 
 
+def _bound(x: float) -> str:
+    """A range bound as a person writes it: 16,777,216 rather than 1.67772e+07."""
+    return f"{int(x):,}" if float(x).is_integer() and abs(x) < 1e15 else f"{x:g}"
+
+
 def _check_scalar(value: Any, tp: Any, meta: Mapping[str, Any], where: str, path: str) -> Any:
     def fail(expected: str) -> ConfigError:
         return ConfigError(f"got {value!r}, expected {expected}", path=path, key=where)
@@ -293,10 +299,10 @@ def _check_scalar(value: Any, tp: Any, meta: Mapping[str, Any], where: str, path
         raise fail("one of " + ", ".join(repr(c) for c in choices))
     low, high = meta.get("min"), meta.get("max")
     if low is not None and (value < low or (meta.get("min_exclusive") and value == low)):
-        raise fail(f"a value {'>' if meta.get('min_exclusive') else '>='} {low:g}"
-                   + (f" and <= {high:g}" if high is not None else ""))
+        raise fail(f"a value {'>' if meta.get('min_exclusive') else '>='} {_bound(low)}"
+                   + (f" and <= {_bound(high)}" if high is not None else ""))
     if high is not None and value > high:
-        raise fail(f"a value <= {high:g}" + (f" and >= {low:g}" if low is not None else ""))
+        raise fail(f"a value <= {_bound(high)}" + (f" and >= {_bound(low)}" if low is not None else ""))
     return value
 
 

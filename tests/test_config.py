@@ -261,3 +261,11 @@ def test_run_with_a_malformed_device_url_exits_2(tmp_path, capsys):
                "--socket", str(tmp_path / "s"), "--state", str(tmp_path / "st.json")])
     assert rc == 2
     assert "device[0].url" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("key, value", [("radius_mm", 1e308), ("cpi", 10**9), ("counts_per_radius", 1e300)])
+def test_sizes_whose_counts_per_radius_would_overflow_are_refused(tmp_path, key, value):
+    path = tmp_path / "c.toml"
+    path.write_text(f'[[device]]\nname = "ball"\nurl = "sim"\nprofile = "trackball"\n{key} = {value!r}\n')
+    with pytest.raises(ConfigError, match="expected a value <="):
+        load_config(path)

@@ -11,6 +11,7 @@ chosen moment it gates the real ``StateFile.write`` (said in that test).
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 import os
 import pty
@@ -229,11 +230,17 @@ def test_two_hups_during_a_reload_give_one_more_reload_with_the_newest_config(wo
 
 
 def test_a_device_the_pipeline_rejects_is_unusable_not_restarted(workdir, caplog):
-    """The built-in sim (firmware_sim over a real pty) with a radius so large that its counts
-    per radius overflow to infinity: the config accepts it, ``Pipeline`` refuses it with a
-    ValueError.  The device must end in the logged "unusable" state, never restart."""
-    table = {"name": "ball", "url": "sim?gesture=rest&rate=125", "radius_mm": 1e308}
-    config = with_paths(config_from_dict({"device": [table]}, path="test"), workdir)
+    """The built-in sim (firmware_sim over a real pty) with settings whose counts per
+    radius overflow to infinity.  A config file cannot say that any more (cpi and
+    radius_mm have upper bounds), but a Config built in code can: ``Pipeline`` refuses
+    it with a ValueError, and the device must end in the logged "unusable" state, never
+    restart."""
+    table = {"name": "ball", "url": "sim?gesture=rest&rate=125", "profile": "trackball"}
+    config = config_from_dict({"device": [table]}, path="test")
+    device = config.devices[0]
+    huge = dataclasses.replace(device.pointer, radius_mm=1e308)  # past the file's bounds, on purpose
+    config = dataclasses.replace(config, devices=(dataclasses.replace(device, pointer=huge),))
+    config = with_paths(config, workdir)
 
     async def main() -> dict:
         daemon = Daemon(config)
