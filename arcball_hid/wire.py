@@ -37,6 +37,7 @@ Rules:
 from __future__ import annotations
 
 import abc
+import dataclasses
 import json
 import math
 import sys
@@ -145,6 +146,16 @@ def _opt_device(data: dict[str, Any]) -> str | None:
     return device
 
 
+def _command_json(command: Any) -> dict[str, Any]:
+    """A command's wire form: ``cmd``, then each field that is set, in field order (tuples as lists)."""
+    out: dict[str, Any] = {"cmd": command.CMD}
+    for f in dataclasses.fields(command):
+        value = getattr(command, f.name)
+        if value is not None:
+            out[f.name] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class Subscribe:
     """Start (or change) the orientation stream: ``devices`` None = all; ``rate`` max Hz, None = every update."""
@@ -174,14 +185,7 @@ class Subscribe:
         return cls(devices=devices, rate=rate, id=data.get("id"))
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"cmd": self.CMD}
-        if self.devices is not None:
-            out["devices"] = list(self.devices)
-        if self.rate is not None:
-            out["rate"] = self.rate
-        if self.id is not None:
-            out["id"] = self.id
-        return out
+        return _command_json(self)
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,25 +201,27 @@ class _DeviceCommand:
         return cls(device=_opt_device(data), id=data.get("id"))
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"cmd": self.CMD}
-        if self.device is not None:
-            out["device"] = self.device
-        if self.id is not None:
-            out["id"] = self.id
-        return out
+        return _command_json(self)
 
 
 @dataclass(frozen=True, slots=True)
-class Unsubscribe:
-    CMD: ClassVar[str] = "unsubscribe"
+class _PlainCommand:
+    """Base of the commands with no argument but the optional ``id``."""
+
+    CMD: ClassVar[str] = ""
     id: Id = None
 
     @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Unsubscribe:
+    def from_json(cls, data: dict[str, Any]):  # type: ignore[no-untyped-def]
         return cls(id=data.get("id"))
 
     def to_json(self) -> dict[str, Any]:
-        return {"cmd": self.CMD} if self.id is None else {"cmd": self.CMD, "id": self.id}
+        return _command_json(self)
+
+
+@dataclass(frozen=True, slots=True)
+class Unsubscribe(_PlainCommand):
+    CMD: ClassVar[str] = "unsubscribe"
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,38 +252,17 @@ class Set:
         return cls(q=validate_quaternion(data.get("q")), device=_opt_device(data), id=data.get("id"))
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"cmd": self.CMD, "q": list(self.q)}
-        if self.device is not None:
-            out["device"] = self.device
-        if self.id is not None:
-            out["id"] = self.id
-        return out
+        return _command_json(self)
 
 
 @dataclass(frozen=True, slots=True)
-class Status:
+class Status(_PlainCommand):
     CMD: ClassVar[str] = "status"
-    id: Id = None
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Status:
-        return cls(id=data.get("id"))
-
-    def to_json(self) -> dict[str, Any]:
-        return {"cmd": self.CMD} if self.id is None else {"cmd": self.CMD, "id": self.id}
 
 
 @dataclass(frozen=True, slots=True)
-class Ping:
+class Ping(_PlainCommand):
     CMD: ClassVar[str] = "ping"
-    id: Id = None
-
-    @classmethod
-    def from_json(cls, data: dict[str, Any]) -> Ping:
-        return cls(id=data.get("id"))
-
-    def to_json(self) -> dict[str, Any]:
-        return {"cmd": self.CMD} if self.id is None else {"cmd": self.CMD, "id": self.id}
 
 
 Command = Union[Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping]
