@@ -189,13 +189,23 @@ class PtyRunner:
             view = view[written:]
 
     def _pending(self) -> int:
+        """Bytes written to the master that no reader has taken from the slave yet.
+
+        FIONREAD alone counts only what the line discipline holds.  A byte written
+        to the master first waits in the tty's flip buffer until a kernel worker
+        moves it on, and under load that worker can run many milliseconds late: a
+        burst the reader has not even seen then reads as 0, and a vanish closed the
+        pty on it (the reader lost a whole short connection, boot byte and HELLO
+        included).  A zero-timeout poll of the slave first makes n_tty finish that
+        work when nothing is available yet (n_tty_poll -> tty_buffer_flush_work),
+        so a 0 after it means every byte was read.  The poll consumes nothing.
+        """
+        select.select([self._slave], [], [], 0)
         raw = fcntl.ioctl(self._slave, termios.FIONREAD, struct.pack("i", 0))
         return struct.unpack("i", raw)[0]
 
     def _drain(self) -> None:
-        """Wait until the reader has read every byte (twice zero, a few ms apart: the kernel moves data late)."""
+        """Wait until the reader has read every byte written (``_pending`` is exact, see there)."""
         deadline = time.monotonic() + DRAIN_TIMEOUT_S
-        zeros = 0
-        while zeros < 2 and time.monotonic() < deadline and not self._stop.is_set():
-            zeros = zeros + 1 if self._pending() == 0 else 0
+        while self._pending() and time.monotonic() < deadline and not self._stop.is_set():
             self._service_host(timeout=0.005)

@@ -25,6 +25,7 @@ class Run:
     events: list = field(default_factory=list)
     counters: dict = field(default_factory=dict)
     ticks_while_stalled: int = 0
+    finished: bool = False  # the stop condition held (False: it timed out)
 
     @property
     def reports(self) -> list[RawReport]:
@@ -41,7 +42,7 @@ class Run:
 
 async def collect(source: Source, finished: Callable[[Run], bool], *, timeout: float = 15.0,
                   runner: PtyRunner | None = None) -> Run:
-    """Read ``source`` until ``finished(run)`` (or timeout), wait 50 ms for stragglers, close.
+    """Read ``source`` until ``finished(run)`` (or timeout: ``run.finished`` says which), wait 50 ms, close.
 
     A ticker task runs alongside and counts the ticks it gets while the runner
     is stalled: a reader that blocked the loop would leave it at zero.
@@ -65,6 +66,7 @@ async def collect(source: Source, finished: Callable[[Run], bool], *, timeout: f
         if runner is not None and runner.error is not None:
             break
         await asyncio.sleep(0.005)
+    run.finished = finished(run)
     await asyncio.sleep(0.05)  # anything extra still on its way would show up now
     for task in (consumer, ticker):
         task.cancel()

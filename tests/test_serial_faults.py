@@ -39,7 +39,9 @@ CASES = {
 
 
 def assert_exact(fw: Firmware, run) -> None:
-    assert {k: run.counters[k] for k in fw.expected} == fw.expected
+    # A reader that never got every report times out rather than failing: say so, or the diff misleads.
+    stop = "" if run.finished else f"timed out with {len(run.reports)} of {len(fw.delivered)} reports; "
+    assert {k: run.counters[k] for k in fw.expected} == fw.expected, f"{stop}counters (left) != expected (right)"
     assert len(run.reports) == len(fw.delivered)
     for report, seq in zip(run.reports, fw.delivered, strict=True):
         i = fw.truth.index_of(seq)

@@ -30,6 +30,7 @@ class PushRun:
         self.events: list = []  # what events() yielded (must hold no RawReport after deliver_to)
         self.batches = 0
         self.counters: dict = {}
+        self.finished = False  # the stop condition held (False: it timed out)
 
     @property
     def connected(self) -> list[Connected]:
@@ -57,6 +58,7 @@ async def read_pushed(source, finished, timeout: float = 15.0) -> PushRun:
     deadline = loop.time() + timeout
     while loop.time() < deadline and not task.done() and not finished(run):
         await asyncio.sleep(0.005)
+    run.finished = finished(run)
     await asyncio.sleep(0.05)  # stragglers would show up now
     task.cancel()
     await asyncio.gather(task, return_exceptions=True)
