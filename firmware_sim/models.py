@@ -51,6 +51,17 @@ def _collection_start(usage: int, report_id: int | None) -> list[int]:
     return rdesc
 
 
+def _pointer_start(report_id: int | None) -> list[int]:
+    """A Mouse application holding a Pointer (Physical) collection with three buttons:
+    how both the trackball and the tablet begin (each then adds its X/Y)."""
+    rdesc = _collection_start(0x02, report_id)
+    rdesc += [
+        0x09, 0x01,  # .Usage (Pointer)
+        0xA1, 0x00,  # .Collection (Physical)
+    ]
+    return rdesc + _buttons(3)
+
+
 def _buttons(count: int) -> list[int]:
     pad = (8 - count % 8) % 8
     rdesc = [
@@ -169,12 +180,7 @@ class Trackball(DeviceModel):
         self.descriptor = bytes(self._descriptor())
 
     def _descriptor(self) -> list[int]:
-        rdesc = _collection_start(0x02, self.report_id)
-        rdesc += [
-            0x09, 0x01,  # .Usage (Pointer)
-            0xA1, 0x00,  # .Collection (Physical)
-        ]
-        rdesc += _buttons(3)
+        rdesc = _pointer_start(self.report_id)
         if self.absolute:
             rdesc += _wrapping_counters([0x30, 0x31])  # X, Y
         else:
@@ -293,12 +299,7 @@ class Tablet(DeviceModel):
         self.descriptor = bytes(self._descriptor())
 
     def _descriptor(self) -> list[int]:
-        rdesc = _collection_start(0x02, self.report_id)
-        rdesc += [
-            0x09, 0x01,  # .Usage (Pointer)
-            0xA1, 0x00,  # .Collection (Physical)
-        ]
-        rdesc += _buttons(3)
+        rdesc = _pointer_start(self.report_id)
         rdesc += [
             0x05, 0x01,  # .Usage Page (Generic Desktop)
             0x15, 0x00,  # .Logical Minimum (0)
