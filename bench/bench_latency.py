@@ -10,11 +10,21 @@ and each with its own subscriber process (8 clients at 1 kHz):
   (serial source -> frame decoder -> HID decoder -> pipeline -> Arcball ->
   JSON -> socket).
 
+One pause monitor per CPU runs beside them through the first two phases: a
+process pinned to that CPU that only sleeps 0.2 ms at a time and notes every
+wake-up over ``--pause-ms`` (1) late.  The VMs this project runs on are paused
+by their host, mostly both vCPUs at once, for 1-130 ms at a time and 3-10 % of
+the time (a bare sleep loop shows it with nothing else running), and no process
+on the machine, the relay included, can deliver a report written during a pause
+before the pause ends.  Each phase prints the pauses it saw, and its
+percentiles once more over the deliveries whose span (write to recv) overlapped
+none: what the systems themselves add.
+
 Phases, all in one run:
 
 1. **ABAB**: alternating trials of ``--trial-ms`` (relay, daemon, relay,
    daemon, ...), each system alone on the machine during its trial, so the
-   box's stalls (tens of ms, from the other jobs on it) fall on both alike.
+   machine's pauses (tens of ms, see above) fall on both alike.
    Pooled p50/p90/p99/p99.9/max per system and the ratio daemon/floor.
 2. **paired**: every report is written to both ptys at once (the order of the
    two writes alternates), so both systems see the same stalls.  A daemon
@@ -22,7 +32,14 @@ Phases, all in one run:
    relay's worst delivery of the same report, or of one up to ``--stall-window``
    (2) reports before or after it, was over 1 ms too (the daemon catches up on a
    backlog a little after the relay does); the rest are the daemon's own tail.
-3. **load**: the daemon at 8 kHz with 32 full-rate subscribers: every input
+   Also per report: the daemon's last delivery minus the relay's, i.e. what the
+   daemon adds when both see the same machine.
+3. **backlog**: bursts of ``--backlog`` (150) reports in one write, what a
+   150 ms pause leaves queued at 1 kHz, to each system in turn: the time until
+   every client has the burst's last report.  After a pause the relay forwards
+   bytes while the daemon decodes, feeds and encodes every report, so this is
+   where the daemon's own tail after a pause comes from.
+4. **load**: the daemon at 8 kHz with 32 full-rate subscribers: every input
    report must arrive (transport and device counters against the frames
    written), and the daemon's CPU use (utime + stime from /proc).
 
@@ -34,20 +51,25 @@ instant each report is written: report i carries ``t_us`` = t0 + i * period,
 and the subscriber's ``t`` maps back to the write.  Latency = (time the
 subscriber's ``recv`` returned) - (time just before that pty's ``os.write``),
 both ``time.monotonic_ns()`` (one clock for every process on Linux).  The
+collectors stamp every ready socket before parsing any, and find ``seq`` and
+``t`` with a regular expression, so their own work does not count.  The
 1 kHz writer sleeps to each report's deadline; the 8 kHz writer writes the 8
 reports of each millisecond together (sleeping 125 us at a time would need a
 spinning core on this shared 2-core machine).
 
     .venv/bin/python bench/bench_latency.py            # ~45 s
     .venv/bin/python bench/bench_latency.py --trials 4 --trial-ms 500 --paired-seconds 2 --load-seconds 2
+    .venv/bin/python bench/bench_latency.py --dump samples.json   # every sample and pause, for a closer look
 """
 
 from __future__ import annotations
 
 import argparse
+import bisect
 import contextlib
 import json
 import os
+import re
 import selectors
 import socket
 import subprocess
@@ -167,13 +189,18 @@ def collect(socks: list[socket.socket], parse, until_ns: int, per_line: bool) ->
         buffers[s] = bytearray() if per_line else framing.Decoder()
     arrivals: list[tuple[int, int]] = []  # (t_us, recv ns)
     while time.monotonic_ns() < until_ns:
+        # Every ready socket is read (and stamped) before any is parsed: parsing a backlog
+        # of hundreds of lines or frames takes milliseconds, which must not count against
+        # the sockets read after it.
+        received = []
         for key, _ in sel.select(0.05):
             s = key.fileobj
             try:
                 data = s.recv(1 << 20)
             except BlockingIOError:
                 continue
-            now = time.monotonic_ns()
+            received.append((s, data, time.monotonic_ns()))
+        for s, data, now in received:
             if not data:
                 sel.unregister(s)
                 continue
@@ -183,16 +210,17 @@ def collect(socks: list[socket.socket], parse, until_ns: int, per_line: bool) ->
     return arrivals
 
 
+# The two fields the bench needs, found without parsing the whole line: after a pause a
+# backlog of hundreds of lines arrives at once, and json.loads on each (6 us) would delay the
+# next recv, i.e. put the collector's own cost into the daemon's tail.
+ORIENTATION_SEQ_T = re.compile(rb'"type":"orientation",[^\n]*?"seq":(\d+),"t":([0-9.eE+-]+)')
+
+
 def parse_lines(buf: bytearray, data: bytes) -> list[int]:
     buf += data
-    *lines, rest = buf.split(b"\n")
-    buf[:] = rest
-    out = []
-    for line in lines:
-        if b'"orientation"' in line:
-            msg = json.loads(line)
-            if msg["seq"] > 0:
-                out.append(round(msg["t"] * 1e6))
+    end = buf.rfind(b"\n") + 1
+    out = [round(float(t) * 1e6) for seq, t in ORIENTATION_SEQ_T.findall(buf, 0, end) if seq != b"0"]
+    del buf[:end]
     return out
 
 
@@ -201,15 +229,21 @@ def parse_frames(decoder: framing.Decoder, data: bytes) -> list[int]:
     return [e.t_us for e in decoder.events_received() if isinstance(e, framing.InputReport)]
 
 
-def latencies(arrivals, written: dict[tuple[str, int], int], name: str, t_range: range) -> list[tuple[int, float]]:
-    """[(t_us, latency ms)] of the deliveries of reports written to ``name`` with t_us in ``t_range``."""
+def latencies(arrivals, written: dict[tuple[str, int], int], name: str, t_range: range,
+              pauses: Pauses | None = None) -> list[tuple[int, float]]:
+    """[(t_us, latency ms)] of the deliveries of reports written to ``name`` with t_us in ``t_range``;
+    with ``pauses``, only those whose write..recv span overlapped none of them."""
     out = []
     for t_us, now in arrivals:
         sent = written.get((name, t_us))
         if sent is not None and t_us in t_range:
-            out.append((t_us, (now - sent) / 1e6))
+            if pauses is None or not pauses.overlaps(sent, now):
+                out.append((t_us, (now - sent) / 1e6))
     return out
 
+
+BURST_GAP_S = 0.2  # backlog phase: quiet time after each burst, so bursts never queue behind each other
+MONITOR_STEP_US = 200  # the pause monitor's sleep: short enough to place a pause within 0.2 ms
 
 QUANTILES = (("p50", 0.50), ("p90", 0.90), ("p99", 0.99), ("p99.9", 0.999))
 
@@ -299,6 +333,72 @@ def collector_main(mode: str, sock: str, n: int, seconds: float) -> int:
     arrivals = collect(socks, parse_frames if mode == "relay" else parse_lines, until, per_line=mode != "relay")
     print(json.dumps(arrivals))
     return 0
+
+
+def monitor_main(cpu: int, seconds: float, step_us: int, threshold_us: int) -> int:
+    """On CPU ``cpu`` alone, sleep ``step_us`` at a time for ``seconds``; print every wake-up late by
+    over ``threshold_us`` as [start ns, end ns].  This process does nothing else, so a late wake-up
+    is that CPU not running it: on the VMs seen here the host pauses the vCPUs, mostly both at once,
+    for 1-130 ms at a time, most often at multiples of 100 ms."""
+    with contextlib.suppress(OSError):  # a CPU set smaller than os.cpu_count(): watch where we are
+        os.sched_setaffinity(0, {cpu})
+    print("ready", flush=True)
+    pauses = []
+    step, limit = step_us / 1e6, (step_us + threshold_us) * 1000
+    until = time.monotonic_ns() + int(seconds * 1e9)
+    now = time.monotonic_ns()
+    while now < until:
+        before = now
+        time.sleep(step)
+        now = time.monotonic_ns()
+        if now - before > limit:
+            pauses.append((before, now))
+    print(json.dumps(pauses))
+    return 0
+
+
+def run_monitors(seconds: float, step_us: int, threshold_us: int) -> list[subprocess.Popen]:
+    """One pause monitor per CPU (a pause of one vCPU alone stalls whatever runs there)."""
+    procs = []
+    for cpu in sorted(os.sched_getaffinity(0)):
+        proc = subprocess.Popen([sys.executable, __file__, "--monitor", str(cpu), str(seconds), str(step_us),
+                                 str(threshold_us)], stdout=subprocess.PIPE, text=True)
+        assert proc.stdout is not None
+        if proc.stdout.readline().strip() != "ready":
+            raise SystemExit("bench: a pause monitor failed to start")
+        procs.append(proc)
+    return procs
+
+
+class Pauses:
+    """The machine's pauses seen by the monitor, to ask whether a delivery overlapped one."""
+
+    def __init__(self, spans: list[tuple[int, int]]) -> None:
+        merged: list[list[int]] = []  # the union: the monitors' pauses overlap when both CPUs stop
+        for a, b in sorted((int(a), int(b)) for a, b in spans):
+            if merged and a <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], b)
+            else:
+                merged.append([a, b])
+        self.spans = [(a, b) for a, b in merged]
+        self.starts = [a for a, _ in self.spans]
+
+    def overlaps(self, start_ns: int, end_ns: int) -> bool:
+        i = bisect.bisect_right(self.starts, end_ns) - 1  # the last pause that began by end_ns
+        while i >= 0:
+            a, b = self.spans[i]
+            if b >= start_ns:
+                return True
+            if b < start_ns - 1_000_000_000:  # pauses are short: nothing further back can reach
+                return False
+            i -= 1
+        return False
+
+    def summary(self, t0_ns: int, t1_ns: int) -> dict[str, float]:
+        """Pauses within [t0_ns, t1_ns]: how many, the longest (ms), the share of the time paused."""
+        inside = [(b - a) / 1e6 for a, b in self.spans if a >= t0_ns and b <= t1_ns]
+        return {"count": len(inside), "seconds": (t1_ns - t0_ns) / 1e9, "longest": max(inside, default=0.0),
+                "share": sum(inside) / ((t1_ns - t0_ns) / 1e6) if t1_ns > t0_ns else 0.0}
 
 
 def start_relay(tmp: Path, link: str) -> tuple[subprocess.Popen, str]:
@@ -391,6 +491,13 @@ def main() -> int:
     ap.add_argument("--stall-window", type=int, default=2,
                     help="paired phase: a daemon sample is at a floor stall when the floor was over 1 ms "
                          "at most this many reports before or after (default 2)")
+    ap.add_argument("--pause-ms", type=int, default=1,
+                    help="a wake-up of the pause monitor this much later than asked is a machine pause; "
+                         "deliveries overlapping one are left out of the 'no pause' rows (default 1)")
+    ap.add_argument("--backlog", type=int, default=150,
+                    help="backlog phase: reports per burst, written in one write (default 150)")
+    ap.add_argument("--backlog-bursts", type=int, default=10, help="backlog phase: bursts per system (default 10)")
+    ap.add_argument("--dump", type=Path, metavar="FILE", help="also write every sample and pause to FILE (JSON)")
     args = ap.parse_args()
     period_us = 1_000_000 // args.rate
     trial_n = args.rate * args.trial_ms // 1000
@@ -398,8 +505,11 @@ def main() -> int:
     t_abab = 10_000_000
     t_paired = t_abab + 2 * args.trials * trial_span + 1_000_000
     paired_n = int(args.rate * args.paired_seconds)
-    t_load = t_paired + paired_n * period_us + 1_000_000
-    listen_s = 2 * args.trials * (args.trial_ms / 1000 + 0.05) + args.paired_seconds + 2.0
+    t_backlog = t_paired + paired_n * period_us + 1_000_000
+    burst_span = args.backlog * period_us + 100_000
+    t_load = t_backlog + 2 * args.backlog_bursts * burst_span + 1_000_000
+    listen_s = (2 * args.trials * (args.trial_ms / 1000 + 0.05) + args.paired_seconds
+                + 2 * args.backlog_bursts * (BURST_GAP_S + 0.03) + 2.0)
 
     with tempfile.TemporaryDirectory(prefix="abh-bench-") as d:
         tmp = Path(d)
@@ -411,14 +521,25 @@ def main() -> int:
             proc, sock = start_daemon(tmp, link_b)
             col_relay = run_collector("relay", relay_sock, args.subscribers, listen_s)
             col_daemon = run_collector("daemon", sock, args.subscribers, listen_s)
+            monitors = run_monitors(listen_s, MONITOR_STEP_US, args.pause_ms * 1000)
             written: dict[tuple[str, int], int] = {}
+            abab_ns = [time.monotonic_ns()]
             for k in range(2 * args.trials):  # ABAB: floor, daemon, floor, daemon, ...
                 fw = fw_relay if k % 2 == 0 else fw_daemon
                 written.update(play(args.rate, trial_n, t_abab + k * trial_span, lambda i, fw=fw: (fw,)))
+            abab_ns.append(time.monotonic_ns())
             pair = ((fw_relay, fw_daemon), (fw_daemon, fw_relay))
+            paired_ns = [time.monotonic_ns()]
             written.update(play(args.rate, paired_n, t_paired, lambda i: pair[i % 2]))
+            paired_ns.append(time.monotonic_ns())
+            for k in range(2 * args.backlog_bursts):  # backlog: floor, daemon, floor, ...
+                fw = fw_relay if k % 2 == 0 else fw_daemon
+                written.update(play(args.rate, args.backlog, t_backlog + k * burst_span, lambda i, fw=fw: (fw,),
+                                    batch=args.backlog))
+                time.sleep(BURST_GAP_S)
             relay_arrivals = [tuple(a) for a in finish_collector(col_relay)]
             daemon_arrivals = [tuple(a) for a in finish_collector(col_daemon)]
+            pauses = Pauses([span for m in monitors for span in finish_collector(m)])
             relay.kill()
             relay.wait()
             relay = None
@@ -432,8 +553,19 @@ def main() -> int:
             fw_relay.stop()
             fw_daemon.stop()
 
+    if args.dump:  # every sample, for a closer look at a tail: [t_us, recv ns], [name, t_us, write ns]
+        args.dump.write_text(json.dumps({"relay": relay_arrivals, "daemon": daemon_arrivals, "pauses": pauses.spans,
+                                         "written": [[k[0], k[1], v] for k, v in written.items()]}))
     abab = range(t_abab, t_paired)
-    paired = range(t_paired, t_load)
+    paired = range(t_paired, t_backlog)
+    backlog_done = {"floor": [], "daemon": []}  # per burst: write -> every client has its last report, ms
+    for name, arrivals in (("floor", relay_arrivals), ("daemon", daemon_arrivals)):
+        last_t = {t_backlog + k * burst_span + (args.backlog - 1) * period_us for k in range(2 * args.backlog_bursts)}
+        done: dict[int, int] = {}
+        for t_us, now in arrivals:
+            if t_us in last_t and (name, t_us) in written:
+                done[t_us] = max(now, done.get(t_us, 0))
+        backlog_done[name] = sorted((now - written[(name, t)]) / 1e6 for t, now in done.items())
     floor_abab = latencies(relay_arrivals, written, "floor", abab)
     daemon_abab = latencies(daemon_arrivals, written, "daemon", abab)
     floor_pair = latencies(relay_arrivals, written, "floor", paired)
@@ -449,23 +581,57 @@ def main() -> int:
                 f"{q} x{s[q] / floor[q]:.2f}" for q, _ in QUANTILES)
         return text
 
+    def machine(name: str, span: list[int], floor, daemon) -> None:
+        m = pauses.summary(*span)
+        print(f"  machine: {m['count']} pauses over {args.pause_ms} ms in {m['seconds']:.1f} s "
+              f"(longest {m['longest']:.1f} ms, {100 * m['share']:.1f}% of the time); deliveries overlapping "
+              f"one: floor {100 * (1 - len(floor[1]) / max(1, len(floor[0]))):.1f}%, "
+              f"daemon {100 * (1 - len(daemon[1]) / max(1, len(daemon[0]))):.1f}%")
+        f, d = stats([lat for _, lat in floor[1]]), stats([lat for _, lat in daemon[1]])
+        print(row("floor, no pause", f))
+        print(row("daemon, no pause", d, f))
+        over = sum(1 for _, lat in daemon[1] if lat > 1.0)
+        print(f"  {name}: daemon deliveries over 1 ms clear of any pause: {over} of {len(daemon[1])} "
+              f"({100 * over / max(1, len(daemon[1])):.2f}%)")
+
     print(f"latency, firmware write -> subscriber recv, {args.rate} Hz, {args.subscribers} clients each, ms")
     print(f"ABAB: {args.trials} trials of {args.trial_ms} ms per system, alternating "
           f"({args.trials * trial_n * args.subscribers} deliveries expected per row)")
     fa, da = stats([lat for _, lat in floor_abab]), stats([lat for _, lat in daemon_abab])
     print(row("floor: byte relay", fa))
     print(row("arcball-hid daemon", da, fa))
+    machine("ABAB", abab_ns, (floor_abab, latencies(relay_arrivals, written, "floor", abab, pauses)),
+            (daemon_abab, latencies(daemon_arrivals, written, "daemon", abab, pauses)))
     print(f"paired: {args.paired_seconds:g} s, every report to both ptys at once "
           f"({paired_n * args.subscribers} deliveries expected per row)")
     fp, dp = stats([lat for _, lat in floor_pair]), stats([lat for _, lat in daemon_pair])
     print(row("floor: byte relay", fp))
     print(row("arcball-hid daemon", dp, fp))
+    machine("paired", paired_ns, (floor_pair, latencies(relay_arrivals, written, "floor", paired, pauses)),
+            (daemon_pair, latencies(daemon_arrivals, written, "daemon", paired, pauses)))
+    worst_floor: dict[int, float] = {}
+    worst_daemon: dict[int, float] = {}
+    for worst, samples in ((worst_floor, floor_pair), (worst_daemon, daemon_pair)):
+        for t, lat in samples:
+            worst[t] = max(lat, worst.get(t, 0.0))
+    added = stats([worst_daemon[t] - worst_floor[t] for t in worst_daemon if t in worst_floor])
+    if added.get("n"):
+        print(f"  added by the daemon, per report (its last subscriber minus the relay's), n={added['n']}: "
+              + "  ".join(f"{q}={added[q]:.3f}" for q, _ in QUANTILES) + " ms")
     co = coincidence(floor_pair, daemon_pair, period_us, args.stall_window)
     print(f"  stalls: the floor saw {co['stalled_reports']} of {co['reports']} reports over 1 ms; "
           f"daemon deliveries over 1 ms: {co['tail']}, of which {co['shared']} at a floor stall "
           f"(within {args.stall_window} reports), {co['tail'] - co['shared']} its own")
     print(row("floor, no stall", co["floor_clean"]))
     print(row("daemon, no stall", co["daemon_clean"], co["floor_clean"]))
+    fb, db = backlog_done["floor"], backlog_done["daemon"]
+    if fb and db:
+        fmed, dmed = fb[len(fb) // 2], db[len(db) // 2]
+        print(f"backlog: {args.backlog_bursts} bursts per system of {args.backlog} reports in one write "
+              f"(what a {args.backlog * period_us / 1000:g} ms pause leaves queued), until every client has the last")
+        print(f"  floor  median {fmed:.2f} ms  min {fb[0]:.2f}  max {fb[-1]:.2f}  ({len(fb)} bursts)")
+        print(f"  daemon median {dmed:.2f} ms  min {db[0]:.2f}  max {db[-1]:.2f}  ({len(db)} bursts)  "
+              f"median x{dmed / fmed:.1f} the floor; {1000 * dmed / args.backlog:.1f} us per report")
     print(f"load: {args.load_rate} Hz input, {args.load_subscribers} full-rate subscribers, "
           f"{args.load_seconds:g} s")
     dropped = load["written"] - load["reports"]
@@ -477,6 +643,8 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) == 6 and sys.argv[1] == "--monitor":
+        sys.exit(monitor_main(int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])))
     if len(sys.argv) == 6 and sys.argv[1] == "--collect":
         sys.exit(collector_main(sys.argv[2], sys.argv[3], int(sys.argv[4]), float(sys.argv[5])))
     sys.exit(main())
