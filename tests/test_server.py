@@ -285,6 +285,72 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(tmp_path
     run(body(), timeout=30)
 
 
+def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(tmp_path):
+    """publish_batch of a multi-device read: full-rate subscribers of every device get
+    every line in order (the joined runs), one subscribed to a single device gets only its
+    lines (line by line), a rate-limited one gets the latest; every line is counted as
+    sent once per subscriber that got it, and the runs path writes the same bytes as
+    ``publish`` would."""
+
+    async def body():
+        server = await start(tmp_path, names=("a", "b"))
+        full = [await LineClient.open(sock_path(tmp_path)) for _ in range(2)]
+        only_b = await LineClient.open(sock_path(tmp_path))
+        slow_rate = await LineClient.open(sock_path(tmp_path))
+        for c in (*full, only_b, slow_rate):
+            await c.recv()
+        for c in full:
+            await c.send({"cmd": "subscribe"})
+            for _ in range(3):  # ok and the two initial states
+                await c.recv()
+        await only_b.send({"cmd": "subscribe", "devices": ["b"]})
+        await only_b.recv()
+        await only_b.recv()
+        await slow_rate.send({"cmd": "subscribe", "rate": 1})
+        for _ in range(3):
+            await slow_rate.recv()
+        n = 300  # about 35 kB: several runs of BATCH_WRITE_BYTES
+        batch = [orient("a" if i % 3 else "b", (i + 1) * 125, dragging=True,
+                        arc=((0.0, 0.0, 1.0), (0.0, 0.6, 0.8))) for i in range(n)]
+        server.publish_batch(batch)
+        expected = []
+        seqs = {"a": 0, "b": 0}
+        for o in batch:
+            seqs[o.device] += 1
+            expected.append((o.device, seqs[o.device], o.t_us / 1e6))
+        for c in full:
+            got = [await c.recv() for _ in range(n)]
+            assert [(m["device"], m["seq"], m["t"]) for m in got] == expected
+        got_b = [await only_b.recv() for _ in range(seqs["b"])]
+        assert [(m["device"], m["seq"]) for m in got_b] == [e[:2] for e in expected if e[0] == "b"]
+        latest = await slow_rate.recv_until(lambda m: m.get("seq") == seqs["a"] and m["device"] == "a", timeout=5)
+        assert latest["t"] == max(e[2] for e in expected if e[0] == "a")
+        sent = {("rate" if s.min_interval_ns else "all" if s.all_devices else "b"): [] for s in server.sessions}
+        for s in server.sessions:
+            sent["rate" if s.min_interval_ns else "all" if s.all_devices else "b"].append(s.counters["sent"])
+        # The stream lines only (the initial states are replies): every one, once each.
+        assert sent["all"] == [n, n] and sent["b"] == [seqs["b"]]
+        assert sent["rate"][0] <= 4  # one per device at most per second, the latest
+        for c in (*full, only_b, slow_rate):
+            await c.close()
+        await server.close()
+
+    run(body(), timeout=30)
+
+
+def test_runs_join_lines_into_write_sized_pieces():
+    from arcball_hid.server import _runs
+
+    items = [("a", bytes([65 + i % 26]) * (700 + i)) for i in range(40)]
+    runs = _runs(items)
+    assert b"".join(r for r, _, _ in runs) == b"".join(line for _, line in items)
+    assert [first for _, first, _ in runs] == [0] + [after for _, _, after in runs[:-1]]
+    assert runs[-1][2] == len(items)
+    for run_bytes, first, after in runs[:-1]:
+        assert len(run_bytes) >= BATCH_WRITE_BYTES > len(run_bytes) - len(items[after - 1][1])
+    assert _runs([("a", b"x\n")]) == [(b"x\n", 0, 1)]
+
+
 def test_rate_limited_subscriber_gets_latest_at_most_rate(tmp_path):
     async def body():
         server = await start(tmp_path)
