@@ -11,8 +11,10 @@ and each with its own subscriber process (8 clients at 1 kHz):
   JSON -> socket).
 
 One pause monitor per CPU runs beside them through the first two phases: a
-process pinned to that CPU that only sleeps 0.2 ms at a time and notes every
-wake-up over ``--pause-ms`` (1) late.  The VMs this project runs on are paused
+process pinned to that CPU that only sleeps 1 ms at a time and notes every
+wake-up over ``--pause-ms`` (1) late, as the span from going to sleep to
+waking (so a pause is placed to within 1 ms, and a little more is left out
+than the pause itself).  The VMs this project runs on are paused
 by their host, mostly both vCPUs at once, for 1-130 ms at a time and 3-10 % of
 the time (a bare sleep loop shows it with nothing else running), and no process
 on the machine, the relay included, can deliver a report written during a pause
@@ -27,13 +29,10 @@ Phases, all in one run:
    machine's pauses (tens of ms, see above) fall on both alike.
    Pooled p50/p90/p99/p99.9/max per system and the ratio daemon/floor.
 2. **paired**: every report is written to both ptys at once (the order of the
-   two writes alternates), so both systems see the same stalls.  A daemon
-   sample over 1 ms (the p99 goal) "coincides with a floor stall" when the
-   relay's worst delivery of the same report, or of one up to ``--stall-window``
-   (2) reports before or after it, was over 1 ms too (the daemon catches up on a
-   backlog a little after the relay does); the rest are the daemon's own tail.
-   Also per report: the daemon's last delivery minus the relay's, i.e. what the
-   daemon adds when both see the same machine.
+   two writes alternates), so both systems see the same machine; both systems
+   and both collectors compete for the 2 cores, so the p50s are higher than in
+   ABAB.  Also, per report that no delivery of either saw a pause in: the
+   daemon's last delivery minus the relay's, i.e. what the daemon adds.
 3. **backlog**: bursts of ``--backlog`` (150) reports in one write, what a
    150 ms pause leaves queued at 1 kHz, to each system in turn: the time until
    every client has the burst's last report.  After a pause the relay forwards
@@ -243,7 +242,6 @@ def latencies(arrivals, written: dict[tuple[str, int], int], name: str, t_range:
 
 
 BURST_GAP_S = 0.2  # backlog phase: quiet time after each burst, so bursts never queue behind each other
-MONITOR_STEP_US = 200  # the pause monitor's sleep: short enough to place a pause within 0.2 ms
 
 QUANTILES = (("p50", 0.50), ("p90", 0.90), ("p99", 0.99), ("p99.9", 0.999))
 
@@ -457,25 +455,24 @@ def load_phase(sock: str, pid: int, fw: Firmware, rate: int, seconds: float, sub
     }
 
 
-def coincidence(floor: list[tuple[int, float]], daemon: list[tuple[int, float]], period_us: int,
-                window: int, limit_ms: float = 1.0) -> dict[str, float]:
-    """Daemon deliveries over ``limit_ms``, and how many of them the floor saw a stall at too
-    (its worst delivery of a report at most ``window`` reports away over ``limit_ms``)."""
-    worst: dict[int, float] = {}
-    for t, lat in floor:
-        worst[t] = max(lat, worst.get(t, 0.0))
+def added_per_report(floor, daemon, floor_clear, daemon_clear) -> list[float]:
+    """Per report of the paired phase that no delivery of either system saw a pause in:
+    the daemon's last delivery minus the relay's (ms), i.e. what the daemon adds."""
+    def worst(samples):
+        out: dict[int, float] = {}
+        for t, lat in samples:
+            out[t] = max(lat, out.get(t, 0.0))
+        return out
 
-    def floor_stalled(t: int) -> bool:
-        return any(worst.get(t + d * period_us, 0.0) > limit_ms for d in range(-window, window + 1))
+    def count(samples):
+        out: dict[int, int] = {}
+        for t, _ in samples:
+            out[t] = out.get(t, 0) + 1
+        return out
 
-    tail = [(t, lat) for t, lat in daemon if lat > limit_ms]
-    shared = sum(1 for t, _ in tail if floor_stalled(t))
-    own = [lat for t, lat in daemon if not floor_stalled(t)]
-    floor_own = [lat for t, lat in floor if not floor_stalled(t)]
-    stalled_reports = sum(1 for t in worst if worst[t] > limit_ms)
-    return {"tail": len(tail), "shared": shared, "floor_tail": sum(1 for _, lat in floor if lat > limit_ms),
-            "stalled_reports": stalled_reports, "reports": len(worst),
-            "daemon_clean": stats(own), "floor_clean": stats(floor_own)}
+    wf, wd = worst(floor), worst(daemon)
+    nf, nd, cf, cd = count(floor), count(daemon), count(floor_clear), count(daemon_clear)
+    return [wd[t] - wf[t] for t in wd if t in wf and cf.get(t) == nf[t] and cd.get(t) == nd[t]]
 
 
 def main() -> int:
@@ -488,15 +485,16 @@ def main() -> int:
     ap.add_argument("--load-subscribers", type=int, default=32)
     ap.add_argument("--rate", type=int, default=1000)
     ap.add_argument("--load-rate", type=int, default=8000)
-    ap.add_argument("--stall-window", type=int, default=2,
-                    help="paired phase: a daemon sample is at a floor stall when the floor was over 1 ms "
-                         "at most this many reports before or after (default 2)")
     ap.add_argument("--pause-ms", type=int, default=1,
                     help="a wake-up of the pause monitor this much later than asked is a machine pause; "
                          "deliveries overlapping one are left out of the 'no pause' rows (default 1)")
     ap.add_argument("--backlog", type=int, default=150,
                     help="backlog phase: reports per burst, written in one write (default 150)")
     ap.add_argument("--backlog-bursts", type=int, default=10, help="backlog phase: bursts per system (default 10)")
+    ap.add_argument("--monitor-step-us", type=int, default=1000,
+                    help="the pause monitors' sleep: a pause is placed to within this (default 1000; 0: no "
+                         "monitors).  Shorter costs the systems measured: at 200 their wake-ups (10 000/s) "
+                         "raised the daemon's p50 by 0.04-0.1 ms")
     ap.add_argument("--dump", type=Path, metavar="FILE", help="also write every sample and pause to FILE (JSON)")
     args = ap.parse_args()
     period_us = 1_000_000 // args.rate
@@ -521,7 +519,7 @@ def main() -> int:
             proc, sock = start_daemon(tmp, link_b)
             col_relay = run_collector("relay", relay_sock, args.subscribers, listen_s)
             col_daemon = run_collector("daemon", sock, args.subscribers, listen_s)
-            monitors = run_monitors(listen_s, MONITOR_STEP_US, args.pause_ms * 1000)
+            monitors = run_monitors(listen_s, args.monitor_step_us, args.pause_ms * 1000) if args.monitor_step_us else []
             written: dict[tuple[str, int], int] = {}
             abab_ns = [time.monotonic_ns()]
             for k in range(2 * args.trials):  # ABAB: floor, daemon, floor, daemon, ...
@@ -609,21 +607,11 @@ def main() -> int:
     print(row("arcball-hid daemon", dp, fp))
     machine("paired", paired_ns, (floor_pair, latencies(relay_arrivals, written, "floor", paired, pauses)),
             (daemon_pair, latencies(daemon_arrivals, written, "daemon", paired, pauses)))
-    worst_floor: dict[int, float] = {}
-    worst_daemon: dict[int, float] = {}
-    for worst, samples in ((worst_floor, floor_pair), (worst_daemon, daemon_pair)):
-        for t, lat in samples:
-            worst[t] = max(lat, worst.get(t, 0.0))
-    added = stats([worst_daemon[t] - worst_floor[t] for t in worst_daemon if t in worst_floor])
+    added = stats(added_per_report(floor_pair, daemon_pair, latencies(relay_arrivals, written, "floor", paired, pauses),
+                                   latencies(daemon_arrivals, written, "daemon", paired, pauses)))
     if added.get("n"):
-        print(f"  added by the daemon, per report (its last subscriber minus the relay's), n={added['n']}: "
-              + "  ".join(f"{q}={added[q]:.3f}" for q, _ in QUANTILES) + " ms")
-    co = coincidence(floor_pair, daemon_pair, period_us, args.stall_window)
-    print(f"  stalls: the floor saw {co['stalled_reports']} of {co['reports']} reports over 1 ms; "
-          f"daemon deliveries over 1 ms: {co['tail']}, of which {co['shared']} at a floor stall "
-          f"(within {args.stall_window} reports), {co['tail'] - co['shared']} its own")
-    print(row("floor, no stall", co["floor_clean"]))
-    print(row("daemon, no stall", co["daemon_clean"], co["floor_clean"]))
+        print(f"  added by the daemon, per report clear of pauses (its last subscriber minus the relay's), "
+              f"n={added['n']}: " + "  ".join(f"{q}={added[q]:.3f}" for q, _ in QUANTILES) + " ms")
     fb, db = backlog_done["floor"], backlog_done["daemon"]
     if fb and db:
         fmed, dmed = fb[len(fb) // 2], db[len(db) // 2]

@@ -70,3 +70,12 @@ def test_the_collector_finds_seq_and_time_of_real_stream_lines_across_reads(benc
         got += bench.parse_lines(buf, data[i:i + 37])
     assert got == [1_234_567, 4_000_000_001]  # seq 0 (the state at subscribe) is not a report
     assert buf == b""
+
+
+def test_what_the_daemon_adds_counts_only_reports_clear_of_pauses_in_both(bench):
+    floor = [(1, 0.10), (1, 0.12), (2, 0.10), (2, 0.11), (3, 0.10), (3, 0.10)]
+    daemon = [(1, 0.30), (1, 0.32), (2, 5.00), (2, 0.20), (3, 0.25), (3, 0.26)]
+    floor_clear = [s for s in floor if s[0] != 3]  # one of report 3's relay deliveries met a pause
+    daemon_clear = [s for s in daemon if s != (2, 5.00)]  # and one of report 2's daemon deliveries
+    added = bench.added_per_report(floor, daemon, floor_clear, daemon_clear)
+    assert added == [pytest.approx(0.32 - 0.12)]
