@@ -45,7 +45,6 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Union
 
-from arcball_hid.arcball import ArcballError, quat_normalize
 from arcball_hid.reports import Orientation
 
 SOCKET_PROTOCOL_VERSION = 1
@@ -127,6 +126,10 @@ def validate_quaternion(value: Any) -> tuple[float, float, float, float]:
     comps = [_finite_float(c, "q") for c in value]
     if not any(comps):
         raise ValueError("q must not be zero")
+    # Imported here, not at the top: arcball imports numpy (70 ms), and a program that
+    # only subscribes through arcball_hid.client should not pay for it.
+    from arcball_hid.arcball import ArcballError, quat_normalize
+
     try:
         w, x, y, z = quat_normalize(comps)
     except ArcballError as exc:  # unreachable for finite non-zero input; keep ValueError's message

@@ -168,3 +168,14 @@ def test_tcp_addresses_share_one_parser():
     assert Client("tcp::7878").address == ("127.0.0.1", 7878)
     assert Client("tcp:localhost:1").where == "tcp:localhost:1"
     assert Client("tcp:[::1]:7878").where == "tcp:[::1]:7878"
+
+
+def test_importing_the_client_does_not_import_numpy():
+    """A program that only subscribes (a viewer, a Blender script) imports the client
+    module alone: it must not pull in numpy by way of wire -> arcball (70 ms)."""
+    import subprocess
+    import sys
+
+    code = "import sys, arcball_hid.client; print('numpy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "False"
