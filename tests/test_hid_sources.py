@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import asyncio
 import io
+import os
+import socket
+import time
 
 import evdev
 import hid
@@ -99,14 +102,147 @@ def test_hid_source_picks_the_pointer_interface_and_the_serial(monkeypatch):
     assert seen[0].info.phys == "/dev/hidraw1"
 
 
-def test_descriptor_from_sysfs_when_hidapi_cannot_give_it(monkeypatch, tmp_path):
-    mouse = FakeHid(b"/dev/hidraw7", 0x045E, 0x00D1, MS, hidapi_descriptor=False)
+class HidrawNodes:
+    """A Linux hidraw world for the direct reads: sysfs entries in a tmp dir (the real
+    layout: ``hidrawN/device/report_descriptor`` and ``uevent``) and, standing in for
+    ``os.open("/dev/hidrawN")``, one end of a SOCK_SEQPACKET socketpair: like a hidraw
+    node it is a file descriptor that is readable when a report is queued, and each read
+    returns exactly one report (message boundaries).  The test holds the device end:
+    ``send`` queues a report, ``unplug`` closes it (the source's read then fails, as
+    hidraw's does when the device goes)."""
+
+    def __init__(self, monkeypatch, tmp_path):
+        self.sysfs = tmp_path / "sysfs"
+        monkeypatch.setattr(hidraw_module, "SYSFS_HIDRAW", self.sysfs)
+        monkeypatch.setattr(hidraw_module._HidapiSource, "open_node", staticmethod(self._open))
+        self.devices: dict[str, socket.socket] = {}
+        self.opens: list[str] = []
+        self.refuse: type[OSError] | None = None
+
+    def add(self, node, descriptor, hid_id="0003:0000045E:000000D1", name="Microsoft Optical Mouse", uniq=""):
+        entry = self.sysfs / os.path.basename(node) / "device"
+        entry.mkdir(parents=True, exist_ok=True)
+        (entry / "report_descriptor").write_bytes(descriptor)
+        (entry / "uevent").write_text(f"DRIVER=hid-generic\nHID_ID={hid_id}\nHID_NAME={name}\n"
+                                      f"HID_PHYS=usb-0000:00:14.0-2/input0\nHID_UNIQ={uniq}\nMODALIAS=hid:b0003\n")
+
+    def _open(self, node):
+        if self.refuse is not None:
+            raise self.refuse(13, "Permission denied")
+        if not (self.sysfs / os.path.basename(node)).exists():
+            raise FileNotFoundError(2, "No such file or directory", node)
+        ours, device = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        ours.setblocking(False)
+        self.devices[node] = device
+        self.opens.append(node)
+        return ours.detach()  # the source owns the descriptor now, as it would os.open's
+
+    def send(self, node, report):
+        self.devices[node].send(report)
+
+    def unplug(self, node):
+        self.devices.pop(node).close()
+
+
+def count_drains(monkeypatch):
+    calls = []
+    drain = hidraw_module.NodeReader.drain
+
+    def counting(self):
+        calls.append(time.monotonic())
+        return drain(self)
+
+    monkeypatch.setattr(hidraw_module.NodeReader, "drain", counting)
+    return calls
+
+
+def test_hidraw_reads_the_node_itself_without_polling_and_reconnects(monkeypatch, tmp_path):
+    """hidraw: on Linux: descriptor, ids, name and serial from sysfs (hidapi is never
+    asked), each report read the moment it is queued, one RawReport per report, no
+    reads at all while the device is idle (hidapi's path polls 1000 times a second),
+    and an unplug then replug reconnects with the same reads."""
+    nodes = HidrawNodes(monkeypatch, tmp_path)
+    nodes.add("/dev/hidraw7", MS, uniq="SN-42")
+    monkeypatch.setattr(hidraw_module, "_hid", lambda: pytest.fail("hidraw: with a sysfs entry needs no hidapi"))
+    drains = count_drains(monkeypatch)
+    reports = [bytes([0x11, 0x00, i, 0x100 - i, 0x00, 0x00]) for i in range(1, 6)]  # id 17: buttons, x, y, wheel, pan
+
+    async def body():
+        loop = asyncio.get_running_loop()
+        source = open_source("hidraw:/dev/hidraw7")
+        seen, idle = [], {}
+        async for event in source.events():
+            seen.append(event)
+            connects = sum(isinstance(e, Connected) for e in seen)
+            got = [e for e in seen if isinstance(e, RawReport)]
+            if isinstance(event, Connected) and connects == 1:
+                for r in reports:
+                    nodes.send("/dev/hidraw7", r)
+            elif isinstance(event, RawReport) and len(got) == len(reports):
+                # Everything read: now idle for 0.3 s, then unplug.
+                idle["start"] = len(drains)
+                loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
+            elif isinstance(event, Disconnected):
+                nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
+            elif isinstance(event, Connected) and connects == 2:
+                nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
+            elif isinstance(event, RawReport) and connects == 2:
+                break
+        await source.close()
+        return seen, idle
+
+    seen, idle = asyncio.run(asyncio.wait_for(body(), 10))
+    info = seen[0].info
+    assert (info.name, info.vendor_id, info.product_id, info.bus, info.phys, info.serial) == (
+        "Microsoft Optical Mouse", 0x045E, 0x00D1, 0x03, "/dev/hidraw7", "SN-42")
+    assert info.report_descriptor == MS
+    assert [e.data for e in seen[1:1 + len(reports)]] == reports
+    assert idle["end"] - idle["start"] <= 1, "the source read the idle node (polling)"
+    kinds = [type(e).__name__ for e in seen[1 + len(reports):]]
+    assert kinds == ["Disconnected", "Connected", "RawReport"] and seen[-1].data == b"\x11\x00\x07\x08\x00\x00"
+    assert nodes.opens == ["/dev/hidraw7", "/dev/hidraw7"]
+    decoded = PointerDecoder(MS).decode(seen[1])
+    assert (decoded.dx, decoded.dy) == (1, -1)
+
+
+def test_hid_reads_the_hidraw_node_hidapi_names_directly(monkeypatch, tmp_path):
+    """hid:VID:PID with hidapi's hidraw backend: hidapi only enumerates (strings, the
+    pointer interface); the node it names is read directly, hidapi never opens it."""
+    mouse = FakeHid(b"/dev/hidraw9", 0x045E, 0x00D1, MS, manufacturer="Microsoft", product="Optical Mouse",
+                    serial="S1")
     install_hid(monkeypatch, [mouse])
-    (tmp_path / "hidraw7" / "device").mkdir(parents=True)
-    (tmp_path / "hidraw7" / "device" / "report_descriptor").write_bytes(MS)
-    monkeypatch.setattr(hidraw_module, "SYSFS_HIDRAW", tmp_path)
-    seen = asyncio.run(run_script(open_source("hidraw:/dev/hidraw7"), lambda e, s: True))
+    nodes = HidrawNodes(monkeypatch, tmp_path)
+    nodes.add("/dev/hidraw9", MS)
+
+    def script(event, seen):
+        if isinstance(event, Connected):
+            nodes.send("/dev/hidraw9", b"\x11\x00\x03\x04\x00\x00")
+        return isinstance(event, RawReport)
+
+    seen = asyncio.run(asyncio.wait_for(run_script(open_source("hid:045e:00d1"), script), 10))
+    assert (seen[0].info.name, seen[0].info.serial, seen[0].info.phys) == ("Microsoft Optical Mouse", "S1", "/dev/hidraw9")
+    assert seen[1].data == b"\x11\x00\x03\x04\x00\x00"
+    assert mouse.opens == 0 and nodes.opens == ["/dev/hidraw9"]
+
+
+def test_a_hidraw_node_this_user_cannot_open_names_the_udev_rule(monkeypatch, tmp_path):
+    nodes = HidrawNodes(monkeypatch, tmp_path)
+    nodes.add("/dev/hidraw3", MS)
+    nodes.refuse = PermissionError
+    seen = asyncio.run(run_script(open_source("hidraw:/dev/hidraw3"), lambda e, s: True))
+    assert isinstance(seen[0], Disconnected)
+    assert "permission denied on /dev/hidraw3" in seen[0].reason and "configs/70-arcball-hid.rules" in seen[0].reason
+
+
+def test_a_hidraw_node_without_sysfs_goes_through_hidapi(monkeypatch, tmp_path):
+    """No sysfs entry for the node (a container without /sys): hidapi opens and reads it."""
+    mouse = FakeHid(b"/dev/hidraw6", 0x045E, 0x00D1, MS, queue=[b"\x11\x00\x01\x01\x00\x00"])
+    install_hid(monkeypatch, [mouse])
+    monkeypatch.setattr(hidraw_module, "SYSFS_HIDRAW", tmp_path / "no-sysfs")
+    seen = asyncio.run(asyncio.wait_for(run_script(open_source("hidraw:/dev/hidraw6"),
+                                                   lambda e, s: isinstance(e, RawReport)), 10))
     assert isinstance(seen[0], Connected) and seen[0].info.report_descriptor == MS
+    assert seen[1].data == b"\x11\x00\x01\x01\x00\x00" and mouse.opens == 1
 
 
 def test_not_connected_and_permission_denied_say_why(monkeypatch, tmp_path):

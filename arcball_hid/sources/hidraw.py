@@ -4,11 +4,18 @@
   top-level usage is a pointer (Mouse, Pointer, Multi-axis, a Digitizer),
   else the first one; ``:SERIAL`` narrows to one unit, ``interface=N`` to one
   USB interface.  ``hidraw:/dev/hidraw3`` opens that node.
-* The report descriptor comes from hidapi (``get_report_descriptor``, hidapi
-  >= 0.14), else from sysfs ``/sys/class/hidraw/hidrawN/device/report_descriptor``.
-* Reads are nonblocking: ``_read`` drains what is queued and, when nothing is,
-  sleeps 1 ms (hidapi exposes no file descriptor to wait on), so a report
-  waits at most about 1 ms and an 8 kHz device is read in batches.
+* On Linux, where the node is a ``/dev/hidrawN`` that sysfs describes (every
+  hidraw node; hidapi's hidraw backend names them so too), the source reads the
+  node itself: the kernel queues each input report and one ``read`` returns one,
+  so the event loop waits on the descriptor and a report is read the moment it
+  arrives, with no wake-ups while the device is idle.  Descriptor and ids come
+  from sysfs (``/sys/class/hidraw/hidrawN/device/report_descriptor`` and
+  ``uevent``, readable without access to the node).
+* Anywhere else (hidapi's libusb backend, other systems) hidapi opens and reads
+  the device: the descriptor from ``get_report_descriptor`` (hidapi >= 0.14);
+  reads are nonblocking, and when nothing is queued ``_read`` sleeps 1 ms
+  (hidapi exposes no file descriptor to wait on), so a report waits at most
+  about 1 ms and an 8 kHz device is read in batches.
 * A read error (unplugged) raises SourceGone; ``events()`` reopens the device
   when it comes back.  Opening fails with a message that names the node and,
   when the node exists but is not readable, points to the udev rule
@@ -34,7 +41,9 @@ from arcball_hid.sources.base import Source, SourceGone, split_url
 
 UDEV_RULE = "configs/70-arcball-hid.rules"
 SYSFS_HIDRAW = Path("/sys/class/hidraw")
+HIDRAW_NODE = re.compile(r"/dev/hidraw\d+")
 POLL_S = 0.001
+NODE_READ_SIZE = 4096  # more than any report: hidraw returns one report per read, whole
 MAX_BATCH = 512  # reports drained per _read, so one busy device cannot starve the loop
 POINTER_USAGES = {hut.GD_MOUSE, hut.GD_POINTER, hut.GD_MULTI_AXIS}
 
@@ -55,6 +64,78 @@ def sysfs_descriptor(node: str) -> bytes | None:
         return (SYSFS_HIDRAW / name / "device" / "report_descriptor").read_bytes()
     except OSError:
         return None
+
+
+def sysfs_uevent(node: str) -> dict[str, str]:
+    """The HID_* keys of the node's sysfs ``uevent`` (HID_ID=0003:0000046D:0000C52B,
+    HID_NAME, HID_PHYS, HID_UNIQ); empty when there is none."""
+    try:
+        text = (SYSFS_HIDRAW / os.path.basename(node) / "device" / "uevent").read_text(errors="replace")
+    except OSError:
+        return {}
+    return dict(line.split("=", 1) for line in text.splitlines() if line.startswith("HID_") and "=" in line)
+
+
+def uevent_ids(uevent: dict[str, str]) -> tuple[int, int, int]:
+    """(bus, vendor_id, product_id) from HID_ID; zeros when it is missing or malformed."""
+    parts = uevent.get("HID_ID", "").split(":")
+    try:
+        bus, vendor, product = (int(part, 16) for part in parts)
+    except ValueError:
+        return 0, 0, 0
+    return bus, vendor & 0xFFFF, product & 0xFFFF
+
+
+def open_node(node: str) -> int:
+    """The node's file descriptor for nonblocking reads."""
+    return os.open(node, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+
+
+class NodeReader:
+    """Input reports from a hidraw node's file descriptor, read when the loop says it is
+    readable (``add_reader``): no polling, and nothing runs while the device is idle."""
+
+    def __init__(self, fd: int, node: str) -> None:
+        self.fd = fd
+        self.node = node
+        self._ready = asyncio.Event()
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(fd, self._ready.set)
+
+    def drain(self) -> list[RawReport]:
+        """The reports queued now (at most MAX_BATCH).  Raises SourceGone when the node is gone."""
+        out: list[RawReport] = []
+        while len(out) < MAX_BATCH:
+            try:
+                data = os.read(self.fd, NODE_READ_SIZE)
+            except BlockingIOError:
+                break
+            except OSError as exc:  # EIO/ENODEV: unplugged
+                if out:
+                    break  # deliver what arrived; the next read reports the loss
+                raise SourceGone(f"{self.node}: read failed ({exc})") from None
+            if not data:
+                if out:
+                    break
+                raise SourceGone(f"{self.node}: the device closed")
+            out.append(RawReport(time.monotonic_ns() // 1000, data))
+        return out
+
+    async def read(self) -> list[RawReport]:
+        while True:
+            out = self.drain()
+            if out:
+                return out
+            # Level-triggered: while a report waits unread, every loop iteration sets the
+            # event again, so clearing it here cannot lose one.
+            self._ready.clear()
+            await self._ready.wait()
+
+    def close(self) -> None:
+        with contextlib.suppress(ValueError, OSError):  # already closed, or the loop is gone
+            self._loop.remove_reader(self.fd)
+        with contextlib.suppress(OSError):  # a vanished device: nothing left to release
+            os.close(self.fd)
 
 
 def _text(value: Any) -> str:
@@ -93,10 +174,14 @@ class _HidapiSource(Source):
     #: Why an open failed: can this user read and write the node?  A class attribute
     #: so tests (which run as root, where every access check passes) can say "no".
     may_open = staticmethod(_may_open)
+    #: How a hidraw node is opened for direct reads: a class attribute so tests, on a
+    #: machine without /dev/hidraw, can hand in a socket that reads like one.
+    open_node = staticmethod(open_node)
 
     def __init__(self, url: str) -> None:
         super().__init__(url)
         self._dev = None
+        self._reader: NodeReader | None = None
         self._node = ""
         self._read_size = 64
 
@@ -105,10 +190,13 @@ class _HidapiSource(Source):
         """The hidapi enumerate() entry to open; raise SourceGone when it is not connected."""
 
     async def _connect(self) -> DeviceInfo:
-        hid = _hid()
         entry = self._find()
         path = entry["path"]
         self._node = _text(path)
+        direct = self._connect_node(entry)
+        if direct is not None:
+            return direct
+        hid = _hid()
         dev = hid.device()
         try:
             dev.open_path(path)
@@ -116,16 +204,14 @@ class _HidapiSource(Source):
             if os.path.exists(self._node) and not self.may_open(self._node):
                 raise SourceError(f"{self.url!r}: {permission_hint(self._node)}") from None
             raise SourceError(f"{self.url!r}: cannot open {self._node}: {exc}") from None
-        descriptor = b""
         try:
             descriptor = bytes(dev.get_report_descriptor())
         except (AttributeError, OSError, ValueError):
-            descriptor = b""  # an hidapi without get_report_descriptor: sysfs below
-        if not descriptor:
-            descriptor = sysfs_descriptor(self._node) or b""
+            descriptor = b""  # an hidapi older than 0.14 (a hidraw node sysfs knows never gets here)
         if not descriptor:
             dev.close()
-            raise SourceError(f"{self.url!r}: no report descriptor from hidapi or sysfs for {self._node}")
+            raise SourceError(f"{self.url!r}: hidapi gives no report descriptor for {self._node} "
+                              "(hidapi >= 0.14 does)")
         try:
             reports = ReportDescriptor.from_bytes(descriptor).input_reports.values()
             self._read_size = max([r.size for r in reports] + [8]) + 1
@@ -142,7 +228,35 @@ class _HidapiSource(Source):
             phys=self._node, serial=_text(entry.get("serial_number")),
         )
 
+    def _connect_node(self, entry: dict) -> DeviceInfo | None:
+        """Open a hidraw node that sysfs describes for direct reads; None to use hidapi."""
+        node = self._node
+        descriptor = sysfs_descriptor(node) if HIDRAW_NODE.fullmatch(node) else None
+        if not descriptor:
+            return None
+        try:
+            fd = self.open_node(node)
+        except FileNotFoundError:
+            raise SourceGone(f"{self.url!r}: {node} does not exist (device unplugged?)") from None
+        except PermissionError:
+            raise SourceError(f"{self.url!r}: {permission_hint(node)}") from None
+        except OSError as exc:
+            raise SourceError(f"{self.url!r}: cannot open {node}: {exc}") from None
+        self._reader = NodeReader(fd, node)
+        uevent = sysfs_uevent(node)
+        bus, vendor_id, product_id = uevent_ids(uevent)
+        manufacturer, product = _text(entry.get("manufacturer_string")), _text(entry.get("product_string"))
+        name = " ".join(p for p in (manufacturer, product) if p) or uevent.get("HID_NAME", "") or node
+        return DeviceInfo(
+            name=name, report_descriptor=descriptor,
+            bus=BUS_FROM_HIDAPI.get(entry["bus_type"], 0x03) if "bus_type" in entry else (bus or 0x03),
+            vendor_id=entry.get("vendor_id") or vendor_id, product_id=entry.get("product_id") or product_id,
+            phys=node, serial=_text(entry.get("serial_number")) or uevent.get("HID_UNIQ", ""),
+        )
+
     async def _read(self) -> list[RawReport]:
+        if self._reader is not None:
+            return await self._reader.read()
         dev = self._dev
         while True:
             out = []
@@ -161,6 +275,9 @@ class _HidapiSource(Source):
             await asyncio.sleep(POLL_S)
 
     async def _disconnect(self) -> None:
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            reader.close()
         dev, self._dev = self._dev, None
         if dev is not None:
             # Closing a vanished device may fail any way; there is nothing left to release.
@@ -208,6 +325,8 @@ class HidrawSource(_HidapiSource):
 
     def _find(self) -> dict:
         node = self.path
+        if sysfs_descriptor(node):  # read directly: sysfs names it, hidapi is not needed
+            return {"path": node.encode()}
         for entry in _hid().enumerate():
             if _text(entry.get("path")) == node:
                 return entry
