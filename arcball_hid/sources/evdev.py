@@ -36,7 +36,7 @@ from arcball_hid.errors import SourceError
 from arcball_hid.hidspec import usages as hut
 from arcball_hid.reports import DeviceInfo, RawReport
 from arcball_hid.sources.base import Source, SourceGone
-from arcball_hid.sources.hidraw import permission_hint
+from arcball_hid.sources.hidraw import node_open_error
 
 # Codes from linux/input-event-codes.h (python-evdev's ecodes has the same names).
 EV_SYN, EV_KEY, EV_REL, EV_ABS = 0x00, 0x01, 0x02, 0x03
@@ -154,12 +154,8 @@ class EvdevSource(Source):
         node = self.path
         try:
             dev = evdev.InputDevice(node)
-        except FileNotFoundError:
-            raise SourceGone(f"{self.url!r}: {node} does not exist (device unplugged?)") from None
-        except PermissionError:
-            raise SourceError(f"{self.url!r}: {permission_hint(node)}") from None
         except OSError as exc:
-            raise SourceError(f"{self.url!r}: cannot open {node}: {exc.strerror or exc}") from None
+            raise node_open_error(self.url, node, exc) from None
         try:
             caps = dev.capabilities(absinfo=True)
             rel = list(caps.get(EV_REL, []))

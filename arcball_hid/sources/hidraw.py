@@ -57,6 +57,16 @@ def permission_hint(node: str) -> str:
             "then replug the device")
 
 
+def node_open_error(url: str, node: str, exc: OSError) -> SourceError:
+    """The error to raise for a device node that would not open: gone (the reconnect loop
+    waits for it), no permission (pointing to the udev rule), or the system's reason."""
+    if isinstance(exc, FileNotFoundError):
+        return SourceGone(f"{url!r}: {node} does not exist (device unplugged?)")
+    if isinstance(exc, PermissionError):
+        return SourceError(f"{url!r}: {permission_hint(node)}")
+    return SourceError(f"{url!r}: cannot open {node}: {exc.strerror or exc}")
+
+
 def sysfs_descriptor(node: str) -> bytes | None:
     """The descriptor the kernel read at probe, from sysfs (readable without access to the node)."""
     name = os.path.basename(node)
@@ -236,12 +246,8 @@ class _HidapiSource(Source):
             return None
         try:
             fd = self.open_node(node)
-        except FileNotFoundError:
-            raise SourceGone(f"{self.url!r}: {node} does not exist (device unplugged?)") from None
-        except PermissionError:
-            raise SourceError(f"{self.url!r}: {permission_hint(node)}") from None
         except OSError as exc:
-            raise SourceError(f"{self.url!r}: cannot open {node}: {exc}") from None
+            raise node_open_error(self.url, node, exc) from None
         self._reader = NodeReader(fd, node)
         uevent = sysfs_uevent(node)
         bus, vendor_id, product_id = uevent_ids(uevent)
