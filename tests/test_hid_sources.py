@@ -10,8 +10,10 @@ Source base's reconnect loop and the decoder are the real code.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import os
+import shutil
 import socket
 import time
 
@@ -223,6 +225,103 @@ def test_hid_reads_the_hidraw_node_hidapi_names_directly(monkeypatch, tmp_path):
     assert (seen[0].info.name, seen[0].info.serial, seen[0].info.phys) == ("Microsoft Optical Mouse", "S1", "/dev/hidraw9")
     assert seen[1].data == b"\x11\x00\x03\x04\x00\x00"
     assert mouse.opens == 0 and nodes.opens == ["/dev/hidraw9"]
+
+
+def test_hidraw_pushes_to_a_consumer_and_events_yields_only_the_unplug(monkeypatch, tmp_path):
+    """deliver_to (the daemon's fast path): the node's reader callback hands the reports to
+    the sink as they are queued, events() yields no report, then Disconnected on unplug."""
+    nodes = HidrawNodes(monkeypatch, tmp_path)
+    nodes.add("/dev/hidraw7", MS)
+    reports = [bytes([0x11, 0x01, i, i, 0x00, 0x00]) for i in range(1, 9)]
+
+    async def body():
+        source = open_source("hidraw:/dev/hidraw7")
+        pushed, yielded = [], []
+
+        def sink(batch):
+            assert batch
+            pushed.extend(batch)
+            if len(pushed) == len(reports):
+                nodes.unplug("/dev/hidraw7")
+
+        async for event in source.events():
+            yielded.append(event)
+            if isinstance(event, Connected):
+                assert source.deliver_to(sink) is True
+                for r in reports:
+                    nodes.send("/dev/hidraw7", r)
+            elif isinstance(event, Disconnected):
+                break
+        await source.close()
+        return pushed, yielded, dict(source.counters)
+
+    pushed, yielded, counters = asyncio.run(asyncio.wait_for(body(), 10))
+    assert [r.data for r in pushed] == reports
+    assert [type(e).__name__ for e in yielded] == ["Connected", "Disconnected"]
+    assert "the device closed" in yielded[-1].reason
+    assert counters["reports"] == len(reports)
+
+
+def test_the_daemon_streams_a_hidraw_device_and_keeps_its_subscriber_across_a_replug(monkeypatch, tmp_path):
+    """The real in-process daemon on hidraw:/dev/hidraw7 (node and sysfs faked as above):
+    button 1 held and motion publish orientations to a subscriber on the daemon's real
+    socket, pushed from the node's callback; an unplug and replug keep the subscriber,
+    which gets the orientations after the replug too."""
+    from _daemon_helpers import short_dir
+    from _socket_helpers import LineClient
+    from arcball_hid.config import load_config
+    from arcball_hid.daemon import Daemon, device_specs_to_config
+
+    nodes = HidrawNodes(monkeypatch, tmp_path)
+    nodes.add("/dev/hidraw7", MS)
+    monkeypatch.setattr(Source, "RECONNECT_DELAY_S", 0.05)
+    work = short_dir()
+    config = device_specs_to_config(["ball=hidraw:/dev/hidraw7"], load_config(None))
+    config = dataclasses.replace(config, daemon=dataclasses.replace(
+        config.daemon, socket=str(work / "d.sock"), state_file=str(work / "state.json")))
+
+    async def until(pred, what):
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 10
+        while not pred():
+            assert loop.time() < deadline, f"timed out waiting for {what}"
+            await asyncio.sleep(0.005)
+
+    async def body():
+        daemon = Daemon(config)
+        await daemon.start()
+        try:
+            runner = daemon.devices["ball"]
+            await until(lambda: runner.state == "connected", "connected")
+            client = await LineClient.open(work / "d.sock")
+            await client.recv()  # hello
+            await client.send({"cmd": "subscribe"})
+            await client.recv()  # ok
+            first = await client.recv()  # the current state
+            for i in range(1, 6):
+                nodes.send("/dev/hidraw7", bytes([0x11, 0x01, 4, 0xFD, 0x00, 0x00]))  # button 1, dx 4, dy -3
+            moved = [await client.recv() for _ in range(5)]
+            assert runner.source._reader.sink is not None  # pushed, not pulled
+            nodes.unplug("/dev/hidraw7")
+            await until(lambda: runner.state == "disconnected", "the unplug")
+            nodes.add("/dev/hidraw7", MS)
+            await until(lambda: runner.state == "connected" and len(nodes.opens) == 2, "the replug")
+            nodes.send("/dev/hidraw7", bytes([0x11, 0x01, 4, 0xFD, 0x00, 0x00]))
+            after = await client.recv_until(lambda m: m.get("type") == "orientation")
+            await client.close()
+            return first, moved, after, dict(runner.counters)
+        finally:
+            await daemon.stop()
+
+    try:
+        first, moved, after, counters = asyncio.run(asyncio.wait_for(body(), 30))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    assert first["seq"] == 0 and first["device"] == "ball"
+    assert [m["seq"] for m in moved] == [1, 2, 3, 4, 5] and all(m["dragging"] for m in moved)
+    assert moved[-1]["q"] != first["q"]
+    assert after["seq"] > 5 and after["device"] == "ball"
+    assert counters["reports"] == 6 and counters["errors"] == 0
 
 
 def test_a_hidraw_node_this_user_cannot_open_names_the_udev_rule(monkeypatch, tmp_path):

@@ -8,7 +8,8 @@
   hidraw node; hidapi's hidraw backend names them so too), the source reads the
   node itself: the kernel queues each input report and one ``read`` returns one,
   so the event loop waits on the descriptor and a report is read the moment it
-  arrives, with no wake-ups while the device is idle.  Descriptor and ids come
+  arrives, with no wake-ups while the device is idle; ``deliver_to`` pushes the
+  reports from the reader callback (the daemon's fast path, as ``serial:``'s).  Descriptor and ids come
   from sysfs (``/sys/class/hidraw/hidrawN/device/report_descriptor`` and
   ``uevent``, readable without access to the node).
 * Anywhere else (hidapi's libusb backend, other systems) hidapi opens and reads
@@ -30,6 +31,7 @@ import contextlib
 import os
 import re
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -103,14 +105,22 @@ def open_node(node: str) -> int:
 
 class NodeReader:
     """Input reports from a hidraw node's file descriptor, read when the loop says it is
-    readable (``add_reader``): no polling, and nothing runs while the device is idle."""
+    readable (``add_reader``): no polling, and nothing runs while the device is idle.
 
-    def __init__(self, fd: int, node: str) -> None:
+    Pull: ``read()`` waits for the next reports.  Push (the daemon's fast path, as the
+    serial source's): with a ``sink`` set, the reader callback drains the node and
+    hands the reports to it at once, and ``read()`` only waits for the node to go.
+    """
+
+    def __init__(self, fd: int, node: str, counters: dict[str, int]) -> None:
         self.fd = fd
         self.node = node
+        self.counters = counters
+        self.sink: Callable[[list[RawReport]], None] | None = None
+        self.gone: str | None = None
         self._ready = asyncio.Event()
         self._loop = asyncio.get_running_loop()
-        self._loop.add_reader(fd, self._ready.set)
+        self._loop.add_reader(fd, self._on_readable)
 
     def drain(self) -> list[RawReport]:
         """The reports queued now (at most MAX_BATCH).  Raises SourceGone when the node is gone."""
@@ -131,21 +141,52 @@ class NodeReader:
             out.append(RawReport(time.monotonic_ns() // 1000, data))
         return out
 
+    def _on_readable(self) -> None:
+        sink = self.sink
+        if sink is None:
+            self._ready.set()  # wake read()
+            return
+        try:
+            out = self.drain()
+        except SourceGone as exc:
+            self._mark_gone(str(exc))
+            return
+        if out:
+            self.counters["reports"] += len(out)
+            sink(out)  # the sink catches its own errors (it runs in the loop's callback)
+
+    def _mark_gone(self, reason: str) -> None:
+        self.gone, self.sink = reason, None
+        with contextlib.suppress(ValueError, OSError):  # stop the callback firing on a dead node
+            self._loop.remove_reader(self.fd)
+        self._ready.set()
+
+    def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> None:
+        self.sink = sink
+        self._ready.set()  # read() looks again at which way reports go
+
     async def read(self) -> list[RawReport]:
         while True:
-            out = self.drain()
-            if out:
-                return out
-            # Level-triggered: while a report waits unread, every loop iteration sets the
-            # event again, so clearing it here cannot lose one.
+            if self.gone is not None:
+                raise SourceGone(self.gone)
+            if self.sink is None:
+                out = self.drain()
+                if out:
+                    return out
+            # Level-triggered: while a report waits unread, every loop iteration calls
+            # _on_readable again, so clearing the event here cannot lose one.
             self._ready.clear()
             await self._ready.wait()
 
     def close(self) -> None:
-        with contextlib.suppress(ValueError, OSError):  # already closed, or the loop is gone
+        self.sink = None
+        with contextlib.suppress(ValueError, OSError):  # already removed, or the loop is gone
             self._loop.remove_reader(self.fd)
         with contextlib.suppress(OSError):  # a vanished device: nothing left to release
             os.close(self.fd)
+        if self.gone is None:
+            self.gone = "closed"
+        self._ready.set()  # a read() still waiting ends
 
 
 def _text(value: Any) -> str:
@@ -248,7 +289,7 @@ class _HidapiSource(Source):
             fd = self.open_node(node)
         except OSError as exc:
             raise node_open_error(self.url, node, exc) from None
-        self._reader = NodeReader(fd, node)
+        self._reader = NodeReader(fd, node, self.counters)
         uevent = sysfs_uevent(node)
         bus, vendor_id, product_id = uevent_ids(uevent)
         manufacturer, product = _text(entry.get("manufacturer_string")), _text(entry.get("product_string"))
@@ -259,6 +300,14 @@ class _HidapiSource(Source):
             vendor_id=entry.get("vendor_id") or vendor_id, product_id=entry.get("product_id") or product_id,
             phys=node, serial=_text(entry.get("serial_number")) or uevent.get("HID_UNIQ", ""),
         )
+
+    def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> bool:
+        """Push reports to ``sink`` from the node's reader callback (direct reads only: hidapi's
+        polled path returns False and keeps yielding them from ``events()``)."""
+        if self._reader is None:
+            return False
+        self._reader.deliver_to(sink)
+        return True
 
     async def _read(self) -> list[RawReport]:
         if self._reader is not None:
