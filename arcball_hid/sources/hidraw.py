@@ -9,9 +9,9 @@
   node itself: the kernel queues each input report and one ``read`` returns one,
   so the event loop waits on the descriptor and a report is read the moment it
   arrives, with no wake-ups while the device is idle; ``deliver_to`` pushes the
-  reports from the reader callback (the daemon's fast path, as ``serial:``'s).  Descriptor and ids come
-  from sysfs (``/sys/class/hidraw/hidrawN/device/report_descriptor`` and
-  ``uevent``, readable without access to the node).
+  reports from the reader callback (the daemon's fast path, as for ``serial:``).
+  Descriptor and ids come from sysfs (``/sys/class/hidraw/hidrawN/device/``
+  ``report_descriptor`` and ``uevent``, readable without access to the node).
 * Anywhere else (hidapi's libusb backend, other systems) hidapi opens and reads
   the device: the descriptor from ``get_report_descriptor`` (hidapi >= 0.14);
   reads are nonblocking, and when nothing is queued ``_read`` sleeps 1 ms
