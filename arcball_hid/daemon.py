@@ -47,6 +47,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from arcball_hid import __version__, systemd
 from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
 from arcball_hid.errors import ArcballHidError, ConfigError, DescriptorError, SourceError
@@ -65,6 +67,10 @@ IDENTITY = (1.0, 0.0, 0.0, 0.0)
 TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
 RESTART_DELAY_S = 1.0
 STOP_WAIT_S = 2.0  # a device task that ignores its cancellation this long is abandoned (logged)
+# A read with at least this many reports (a backlog after a stall) goes through
+# decode_batch + feed_batch(published=...): 4.8 instead of 9.7 us a report at 150 a read,
+# but about 100 us of numpy set-up per call, so below ~20 reports row by row is cheaper.
+BATCH_READ_MIN = 32
 
 
 # ---------------------------------------------------------------------------
@@ -262,16 +268,23 @@ class DeviceRunner:
         if lost != self._lost_seen:
             pipeline.note_losses(lost - self._lost_seen)
             self._lost_seen = lost
-        out = []
-        for raw in raws:
-            report = decoder.decode(raw)
-            if report is None:
-                counters["undecoded"] += 1
-                continue
-            counters["decoded"] += 1
-            o = pipeline.feed(report)
-            if o is not None:
-                out.append(o)
+        out: list[Orientation] = []
+        if len(raws) >= BATCH_READ_MIN:
+            columns = decoder.decode_batch([raw.data for raw in raws])
+            decoded = int(columns["valid"].sum())
+            counters["decoded"] += decoded
+            counters["undecoded"] += len(raws) - decoded
+            pipeline.feed_batch(columns, np.fromiter((raw.t_us for raw in raws), np.int64, len(raws)), published=out)
+        else:
+            for raw in raws:
+                report = decoder.decode(raw)
+                if report is None:
+                    counters["undecoded"] += 1
+                    continue
+                counters["decoded"] += 1
+                o = pipeline.feed(report)
+                if o is not None:
+                    out.append(o)
         if out:
             last = self.orientation = out[-1]
             counters["published"] += len(out)

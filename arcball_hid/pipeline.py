@@ -380,9 +380,10 @@ class Pipeline:
             **self.counters,
         }
 
-    # ------------------------------------------------------------ batches (replay)
+    # ------------------------------------------------------------ batches (replay, the daemon's backlogs)
 
-    def feed_batch(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray) -> np.ndarray:
+    def feed_batch(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray,
+                   published: list[Orientation] | None = None) -> np.ndarray:
         """``feed`` on many reports at once: the orientation after each row, shape (N, 4).
 
         ``columns`` are ``PointerDecoder.decode_batch`` columns: ``valid`` (rows that
@@ -401,6 +402,13 @@ class Pipeline:
         to ``drag``), and the rows between sessions keep the orientation the
         last session ended with.  Encoder boxes and pending loss estimates go
         row by row through ``feed``.
+
+        With ``published`` (a list), every Orientation that ``feed`` would have
+        returned row by row is appended to it, equal and in the same order: the
+        daemon's path for a read of many reports (the backlog after a stall).
+        The Arcball then drags row by row (``drag``: each row's arc and axis are
+        what a subscriber is sent), and only the filter and clutch loop is
+        shared with the batch path: 4.8 instead of 9.7 us a report at 150 a read.
         """
         t_us = np.asarray(t_us, dtype=np.int64)
         n = len(t_us)
@@ -411,7 +419,7 @@ class Pipeline:
         masks = columns.get("buttons")
         if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost:
             masks = [0] * n if masks is None else np.asarray(masks).astype(np.uint64).tolist()
-            return self._feed_rows(columns, t_us, valid, masks, out)
+            return self._feed_rows(columns, t_us, valid, masks, out, published)
         rows = np.flatnonzero(valid)
         m = len(rows)
         fx, fy = self.tracker.fields
@@ -451,6 +459,17 @@ class Pipeline:
         buttons = self._buttons
         prev_mask = sum(1 << (b - 1) for b in buttons)
         q_rows = out[rows] if m < n else out  # the valid rows' orientations, filled run by run
+        per_row = published is not None
+        if per_row:
+            # Row by row: each row's orientation (into q_list) and what feed would publish.
+            ball, publish = self.arcball, self._publish
+            q_list: list[arcball.Quat] = [ball.orientation] * m
+
+            def emit(k: int, t: int) -> None:
+                q_list[k] = ball.orientation
+                o = publish(t)
+                if o is not None:
+                    published.append(o)
         cur_x = [0.0] * m  # the cursor of each row of a drag session
         cur_y = [0.0] * m
         run = 0  # first row of the run in progress: a drag session, or rows between sessions
@@ -463,7 +482,7 @@ class Pipeline:
             # ---- Pipeline._due, inlined: what fell due before this report, as of when it did
             if dragging and not button_mode and t - t_motion >= rest_us:
                 # A rested clutch drag: the rows before close its run; the scalar _due ends it.
-                if k > run:
+                if k > run and not per_row:
                     q_rows[run:k] = self._drags(cur_x[run:k], cur_y[run:k])
                 run = k
                 (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
@@ -572,6 +591,8 @@ class Pipeline:
                     event = END
                 else:
                     rest_x, rest_y = hx, hy
+                    if per_row:
+                        emit(k, t)
                     continue
             elif dragging:
                 event = None  # a rested drag ended above, before this row
@@ -581,10 +602,12 @@ class Pipeline:
                 event = BEGIN
                 t_motion = t
             else:
+                if per_row:
+                    emit(k, t)
                 continue
             if event is not None:
                 # The rows before this one close their run; this row begins the next.
-                if k > run:
+                if k > run and not per_row:
                     q_rows[run:k] = (self._drags(cur_x[run:k], cur_y[run:k]) if dragging
                                      else self.arcball.orientation)
                 run = k
@@ -595,10 +618,19 @@ class Pipeline:
                     (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
                      et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
                 if not dragging:
+                    if per_row:
+                        emit(k, t)
                     continue
+            if per_row:
+                ball.drag(ocx, ocy)
+                emit(k, t)
+                continue
             cur_x[k] = ocx
             cur_y[k] = ocy
-        if m > run:
+        if per_row:
+            if m:
+                q_rows[:] = q_list
+        elif m > run:
             q_rows[run:m] = self._drags(cur_x[run:m], cur_y[run:m]) if dragging else self.arcball.orientation
         self._set_batch_state((rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
                                et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
@@ -611,7 +643,7 @@ class Pipeline:
             carry = ~valid & (idx >= 0)
             out[carry] = out[idx[carry]]
             out[idx < 0] = self._last.q
-        if m:
+        if m and not per_row:
             self._publish(times[-1])
         return out
 
@@ -679,7 +711,7 @@ class Pipeline:
         return self._batch_state()
 
     def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
-                   masks: list[int], out: np.ndarray) -> np.ndarray:
+                   masks: list[int], out: np.ndarray, published: list[Orientation] | None = None) -> np.ndarray:
         """``feed_batch`` by way of ``feed`` (encoders, detents, pending loss estimates)."""
         names = [name for name in ("dx", "dy", "x", "y") if name in columns and name in self.axes]
         dials = [f"dial{i}" for i in range(len(self.tracker.dials))]
@@ -692,7 +724,9 @@ class Pipeline:
                 kw = {name: cols[name][i] for name in names}
                 if dials:
                     kw["dials"] = tuple(cols[name][i] for name in dials)
-                self.feed(PointerReport(t_us=times[i], buttons=buttons, **kw))
+                o = self.feed(PointerReport(t_us=times[i], buttons=buttons, **kw))
+                if o is not None and published is not None:
+                    published.append(o)
             out[i] = self._last.q
         return out
 

@@ -55,7 +55,8 @@ def script(axes, n, seed):
     return cols, t
 
 
-def one_by_one(pipe: Pipeline, cols, t) -> np.ndarray:
+def one_by_one(pipe: Pipeline, cols, t, published: list | None = None) -> np.ndarray:
+    """feed row by row; the orientation after each row, and (into ``published``) what feed returned."""
     out = np.empty((len(t), 4))
     names = [k for k in cols if k not in ("valid", "buttons") and not k.startswith("dial")]
     dials = sorted(k for k in cols if k.startswith("dial"))
@@ -66,7 +67,9 @@ def one_by_one(pipe: Pipeline, cols, t) -> np.ndarray:
             kw = {k: int(cols[k][i]) for k in names}
             if dials:
                 kw["dials"] = tuple(int(cols[k][i]) for k in dials)
-            pipe.feed(PointerReport(t_us=int(t[i]), buttons=buttons, **kw))
+            o = pipe.feed(PointerReport(t_us=int(t[i]), buttons=buttons, **kw))
+            if o is not None and published is not None:
+                published.append(o)
         out[i] = pipe.orientation.q
     return out
 
@@ -111,6 +114,31 @@ def test_feed_batch_equals_feed_bit_for_bit(case, seed):
     assert np.array_equal(batch.feed_batch(more, t2), one_by_one(scalar, more, t2))
     assert batch.status()["drags"] == scalar.status()["drags"]
     assert batch.status()["counts"] == scalar.status()["counts"]
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("seed", [1, 2])
+def test_feed_batch_published_is_what_feed_returned(case, seed):
+    """The daemon's many-reports path: ``published`` gets every Orientation feed returns
+    (t, q, dragging, arc, axis, equal to the bit), in order, in uneven chunks (reads
+    of 1, 6, 150, ... reports), with every status field equal, "published" included."""
+    axes, settings = CASES[case]
+    cols, t = script(axes, 6000, seed)
+    scalar, batch = Pipeline("d", axes, settings), Pipeline("d", axes, settings)
+    expected: list = []
+    expected_q = one_by_one(scalar, cols, t, expected)
+    got: list = []
+    got_q = []
+    edges = [0, 1, 7, 157, 158, 1500, 1501, 4000, 6000]
+    for a, b in zip(edges, edges[1:]):
+        got_q.append(batch.feed_batch({k: v[a:b] for k, v in cols.items()}, t[a:b], published=got))
+    assert got == expected and len(got) > 100
+    assert np.array_equal(np.concatenate(got_q), expected_q)
+    assert any(o.dragging for o in got) and any(not o.dragging for o in got)
+    if "dial0" not in axes:  # the pointer cases go through the shared loop: drags with their arcs
+        assert any(o.arc is not None for o in got)
+    assert batch.status() == scalar.status()
+    assert batch.tick(int(t[-1]) + 40_000) == scalar.tick(int(t[-1]) + 40_000)
 
 
 def test_feed_batch_empty_and_all_invalid():
@@ -183,6 +211,16 @@ def test_feed_batch_equals_feed_for_any_settings(profile, enabled, band, settle,
     assert np.array_equal(got, expected)
     # Every status field but "published" (feed_batch publishes once per batch, at its last row).
     assert {**batch.status(), "published": 0} == {**scalar.status(), "published": 0}
+    # And the many-reports path of the daemon, on the same settings and script.
+    scalar, rows = Pipeline("d", axes, settings), Pipeline("d", axes, settings)
+    expected_pub: list = []
+    one_by_one(scalar, {k: v[:150] for k, v in cols.items()}, t[:150], expected_pub)
+    got_pub: list = []
+    rows.feed_batch({k: v[:150] for k, v in cols.items()}, t[:150], published=got_pub)
+    assert rows.tick(int(t[149]) + tick_us) == scalar.tick(int(t[149]) + tick_us)
+    one_by_one(scalar, {k: v[150:] for k, v in cols.items()}, t[150:], expected_pub)
+    rows.feed_batch({k: v[150:] for k, v in cols.items()}, t[150:], published=got_pub)
+    assert got_pub == expected_pub and rows.status() == scalar.status()
 
 
 @pytest.mark.soak
@@ -196,3 +234,9 @@ def test_soak_feed_batch_equals_feed_long_scripts(seed):
         got = Pipeline("d", axes, settings).feed_batch(cols, t)
         assert np.array_equal(got, expected)
         assert np.isfinite(got).all() and np.allclose(np.einsum("ij,ij->i", got, got), 1.0, atol=1e-9)
+        expected_pub, got_pub = [], []
+        one_by_one(Pipeline("d", axes, settings), cols, t, expected_pub)
+        rows = Pipeline("d", axes, settings)
+        for a in range(0, len(t), 150):  # reads of a backlog's size
+            rows.feed_batch({k: v[a:a + 150] for k, v in cols.items()}, t[a:a + 150], published=got_pub)
+        assert got_pub == expected_pub
