@@ -230,12 +230,11 @@ def test_soak_feed_batch_equals_feed_long_scripts(seed):
     for case in sorted(CASES):
         axes, settings = CASES[case]
         cols, t = script(axes, 60_000, 1000 + seed)
-        expected = one_by_one(Pipeline("d", axes, settings), cols, t)
+        expected_pub, got_pub = [], []
+        expected = one_by_one(Pipeline("d", axes, settings), cols, t, expected_pub)
         got = Pipeline("d", axes, settings).feed_batch(cols, t)
         assert np.array_equal(got, expected)
         assert np.isfinite(got).all() and np.allclose(np.einsum("ij,ij->i", got, got), 1.0, atol=1e-9)
-        expected_pub, got_pub = [], []
-        one_by_one(Pipeline("d", axes, settings), cols, t, expected_pub)
         rows = Pipeline("d", axes, settings)
         for a in range(0, len(t), 150):  # reads of a backlog's size
             rows.feed_batch({k: v[a:a + 150] for k, v in cols.items()}, t[a:a + 150], published=got_pub)
