@@ -269,7 +269,9 @@ class DeviceRunner:
             pipeline.note_losses(lost - self._lost_seen)
             self._lost_seen = lost
         out: list[Orientation] = []
-        if len(raws) >= BATCH_READ_MIN:
+        # (decode_batch's columns do not carry a report's lost_before and late, which
+        # fill_lost goes by: a read with a sequence gap or a late frame goes row by row.)
+        if len(raws) >= BATCH_READ_MIN and not any(raw.lost_before or raw.late for raw in raws):
             columns = decoder.decode_batch([raw.data for raw in raws])
             decoded = int(columns["valid"].sum())
             counters["decoded"] += decoded

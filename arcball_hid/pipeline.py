@@ -86,6 +86,7 @@ class Pipeline:
         self.frame = SensorFrame(cpr_x, settings.swap_xy, settings.invert_x, settings.invert_y,
                                  settings.rotation_deg, y_counts_per_radius=cpr_y)
         self.tracker = Tracker(self.axes, self.frame)
+        self.tracker.fill_lost = settings.fill_lost
         self.kind = device_kind(self.tracker)
         self.filter = PositionFilter(settings.filter, self.frame)
         self.clutch = Clutch(settings.drag)
@@ -353,14 +354,14 @@ class Pipeline:
 
         A negative ``n`` gives losses back (a reordered frame arrived late after
         all), so a caller may pass the change of its transport's ``lost`` counter.
-        With ``fill_lost`` a relative device estimates the motion of newly lost
-        reports from the next report.
+        Estimating the motion of lost reports (``fill_lost``) goes by the reports'
+        own ``lost_before`` and ``late`` instead (see ``Tracker.feed``): the
+        estimate lands on the report right after the gap, and a report that turns
+        up late replaces its estimate, where a count per read could do neither.
         """
         if n == 0:
             return
         self.counters["lost"] = max(0, self.counters["lost"] + n)
-        if n > 0 and self.settings.fill_lost:
-            self.tracker.expect_lost(n)
 
     def status(self) -> dict[str, Any]:
         """A JSON-able summary for the daemon's ``status`` command."""

@@ -35,11 +35,16 @@ class RawReport:
 
     ``data`` includes the leading report-ID byte when the descriptor uses report IDs.
     ``device`` is the index of the device within a multi-device recording (``D:``).
+    ``lost_before``: reports the transport found missing just before this one (a
+    sequence gap; serial only); ``late``: the transport got it after a later one (a
+    reordered serial frame), so its loss was counted first and then given back.
     """
 
     t_us: int
     data: bytes
     device: int = 0
+    lost_before: int = 0
+    late: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +69,7 @@ class PointerReport:
     the descriptor declares); ``x``/``y`` are absolute logical values; ``dials``
     are further encoder values (relative or absolute, see the device's AxisInfo).
     ``buttons`` is the sorted tuple of pressed button numbers (HID Button usage, 1-based).
+    ``lost_before`` and ``late`` are the RawReport's (see there).
     """
 
     t_us: int
@@ -76,6 +82,8 @@ class PointerReport:
     x: int | None = None
     y: int | None = None
     dials: tuple[int, ...] = field(default=())
+    lost_before: int = 0
+    late: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,7 +13,10 @@ Rules of this module:
 * Encoders (``dial0``, ``dial1``, ...) are tracked the same way, one total each.
 * Call order: ``feed(report)`` per report (returns whether anything moved), then
   read ``counts()`` / ``dial_totals``; ``recenter()`` when the cursor returns
-  to the center; ``expect_lost(n)`` when the transport says n reports were lost.
+  to the center.  With ``fill_lost``, a report's ``lost_before`` (the gap before it)
+  has its motion estimated from that report, and a ``late`` report (one of those,
+  arriving after all) replaces its estimate; ``expect_lost(n)`` asks for an
+  estimate directly.
   Nothing here raises, for any axes a descriptor can declare; values outside
   the logical range are taken as they come (the decoder already counted
   anything malformed).
@@ -21,6 +24,7 @@ Rules of this module:
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 
 import numpy as np
@@ -29,6 +33,7 @@ from arcball_hid.coords import Counts, SensorFrame
 from arcball_hid.reports import AxisInfo, PointerReport
 
 PLANAR_KINDS = ("relative", "counter", "absolute")
+ESTIMATES_KEPT = 64  # the serial framing's reorder window: no report comes later than that
 
 
 def axis_kind(info: AxisInfo) -> str:
@@ -127,8 +132,13 @@ class Tracker:
         # The origin (in HID-frame totals) is where the cursor is at the center.
         self.origin_x = 0
         self.origin_y = 0
+        self.fill_lost = False  # estimate the motion of lost reports (the pipeline's fill_lost)
         self._pending_lost = 0
-        self.filled = 0  # reports whose motion was estimated by ``expect_lost``
+        self.filled = 0  # reports whose motion is an estimate (``expect_lost``) in the totals now
+        # The estimates in the totals, newest last, so that a lost report which turns up
+        # late after all replaces its estimate with its real motion.  Bounded: a report can
+        # come that late only within the transport's reorder window (framing: 64 frames).
+        self._estimates: deque[tuple[int | None, int | None]] = deque(maxlen=ESTIMATES_KEPT)
 
     @property
     def fields(self) -> tuple[str, str] | None:
@@ -138,18 +148,30 @@ class Tracker:
     def feed(self, report: PointerReport) -> tuple[bool, bool]:
         """Take one report: (the cursor moved, an encoder moved)."""
         moved = False
+        if report.lost_before and self.fill_lost:
+            self._pending_lost += report.lost_before  # the gap right before this report
         if self._fields is not None:
             vx = getattr(report, self._fields[0])
             vy = getattr(report, self._fields[1])
             if vx is not None or vy is not None:
-                if self._pending_lost and self.kind == "relative":
-                    # The lost reports carried motion we never saw: repeat this delta
-                    # for each (constant-velocity estimate), still in integers.
-                    n = self._pending_lost
-                    vx = None if vx is None else vx * (n + 1)
-                    vy = None if vy is None else vy * (n + 1)
-                    self.filled += n
-                self._pending_lost = 0
+                if report.late and self._estimates:
+                    # A report counted lost, whose motion was estimated, arrived after all:
+                    # its real motion takes the place of the estimate (the most recent one:
+                    # a late report belongs to the latest gaps), so nothing counts twice.
+                    ex, ey = self._estimates.pop()
+                    vx = None if vx is None else vx - (ex or 0)
+                    vy = None if vy is None else vy - (ey or 0)
+                    self.filled -= 1
+                elif self._pending_lost:
+                    if self.kind == "relative":
+                        # The lost reports carried motion we never saw: repeat this delta
+                        # for each (constant-velocity estimate), still in integers.
+                        n = self._pending_lost
+                        self._estimates.extend([(vx, vy)] * min(n, ESTIMATES_KEPT))
+                        vx = None if vx is None else vx * (n + 1)
+                        vy = None if vy is None else vy * (n + 1)
+                        self.filled += n
+                    self._pending_lost = 0  # absolute positions lose nothing to estimate
                 dx = self.x.add(vx) if vx is not None else 0
                 dy = self.y.add(vy) if vy is not None else 0
                 moved = bool(dx or dy)
@@ -161,7 +183,8 @@ class Tracker:
         return moved, dial_moved
 
     def expect_lost(self, n: int) -> None:
-        """The transport lost ``n`` reports just before the next one (used by ``fill_lost``)."""
+        """The transport lost ``n`` reports just before the next one: estimate their motion from
+        it.  (``feed`` does this itself for a report's ``lost_before`` when ``fill_lost`` is set.)"""
         self._pending_lost += max(0, n)
 
     def raw_counts(self) -> Counts:

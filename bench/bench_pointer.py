@@ -42,6 +42,7 @@ from arcball_hid.config import load_profile  # noqa: E402
 from arcball_hid.framing import Decoder, Hello, InputReport  # noqa: E402
 from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
 from arcball_hid.pipeline import Pipeline  # noqa: E402
+from arcball_hid.reports import RawReport  # noqa: E402
 from firmware_sim import Faults, Firmware, Trackball, gestures  # noqa: E402
 from firmware_sim.gestures import Gesture  # noqa: E402
 from firmware_sim.truth import true_orientations  # noqa: E402
@@ -137,9 +138,10 @@ def run(name: str, rate_hz: int, absolute: bool, faults: dict, seed: int = 1, ge
             continue
         if not isinstance(ev, InputReport) or pipe is None:
             continue
-        # Per frame, as a source sees them: gaps before it, or a late frame giving one back.
+        # Per frame, as the serial source passes them on: the gap before it (counted, and
+        # estimated with fill_lost), or a late frame giving one back.
         pipe.note_losses(ev.lost_before - (1 if ev.late else 0))
-        report = hid.decode_bytes(ev.data, ev.t_us)
+        report = hid.decode(RawReport(ev.t_us, ev.data, lost_before=ev.lost_before, late=ev.late))
         if report is None:
             continue
         pipe.feed(report)

@@ -66,19 +66,21 @@ def frames_of(firmware: Firmware) -> tuple[bytes, list[bytes]]:
 # ---------------------------------------------------------------------------
 
 
-async def _feed_frame_by_frame(workdir, firmware: Firmware) -> tuple[dict, dict]:
+async def _feed_frame_by_frame(workdir, firmware: Firmware, **device_keys) -> tuple[dict, dict]:
     """Run the daemon on a ``serial:`` pty and write ``firmware``'s frames one read at a time.
 
     Each frame is written only once the daemon has taken the previous one, so
     the two frames of a reordered pair always arrive in two separate reads:
     the daemon sees the transport's ``lost`` go up by one and then back down.
-    Returns (pipeline counters, transport counters) at the end.
+    ``device_keys`` go into the device's config table (``fill_lost=True``...).
+    Returns (pipeline counters with the tracker's ``totals``, transport counters) at the end.
     """
     master, slave = pty.openpty()
     tty.setraw(master)
     tty.setraw(slave)
     os.set_blocking(master, False)
-    config = with_paths(device_specs_to_config([f"dev=serial:{os.ttyname(slave)}"], load_config(None)), workdir)
+    table = {"name": "dev", "url": f"serial:{os.ttyname(slave)}", **device_keys}
+    config = with_paths(config_from_dict({"device": [table]}, path="<test>"), workdir)
     daemon = Daemon(config)
     await daemon.start()
     try:
@@ -98,7 +100,8 @@ async def _feed_frame_by_frame(workdir, firmware: Firmware) -> tuple[dict, dict]
             before = runner.source.counters["frames_ok"]
             os.write(master, frame)
             await until(lambda: runner.source.counters["frames_ok"] > before, "the frame to be read")
-        return dict(runner.pipeline.counters), dict(runner.source.counters)
+        tracker = runner.pipeline.tracker
+        return dict(runner.pipeline.counters, totals=(tracker.x.total, tracker.y.total)), dict(runner.source.counters)
     finally:
         await daemon.stop()
         os.close(master)
@@ -118,6 +121,25 @@ def test_reordered_frames_give_their_losses_back(workdir):
     assert transport["reordered"] == firmware.injected["reordered"]
     assert transport["lost"] == 0
     assert pipeline["lost"] == 0
+
+
+def test_reordered_frames_with_fill_lost_count_their_motion_once(workdir):
+    """fill_lost on a reordering link: the frame after each swapped pair's gap gets an
+    estimate, the late frame then replaces it with its real motion, so the counts end
+    exactly where the device's are and nothing stays estimated (before the late flag
+    reached the pipeline, each late frame's motion counted twice)."""
+    firmware = _firmware(reorder=0.1)
+    pipeline, transport = asyncio.run(_feed_frame_by_frame(workdir, firmware, fill_lost=True))
+    assert firmware.injected["reordered"] >= 5 and transport["reordered"] == firmware.injected["reordered"]
+    assert pipeline["totals"] == tuple(firmware.truth.reported[-1][:2])
+    assert pipeline["filled"] == 0 and pipeline["lost"] == 0
+
+
+def test_drops_and_reorders_with_fill_lost_keep_one_estimate_per_real_loss(workdir):
+    firmware = _firmware(reorder=0.1, drop=0.05)
+    pipeline, transport = asyncio.run(_feed_frame_by_frame(workdir, firmware, fill_lost=True))
+    assert firmware.injected["reordered"] >= 5 and firmware.injected["dropped"] >= 3
+    assert pipeline["filled"] == pipeline["lost"] == transport["lost"] == firmware.injected["dropped"]
 
 
 def test_drops_and_reorders_give_the_transport_loss_count(workdir):

@@ -388,17 +388,44 @@ def test_a_tick_ahead_of_late_reports_does_not_freeze_the_output(stall_ms, profi
 def test_losses_counted_and_filled():
     settings = dataclasses.replace(load_profile("mouse"), filter=CLEAN, fill_lost=True)
     pipe = Pipeline("m", REL, settings)
-    pipe.note_losses(3)
+    pipe.note_losses(3)  # the count (per read, from the transport's counter)
     pipe.note_losses(0)
-    pipe.feed(PointerReport(t_us=1, dx=4, dy=0))
+    pipe.feed(PointerReport(t_us=1, dx=4, dy=0, lost_before=3))  # the estimate: on the report after the gap
     s = pipe.status()
     assert s["lost"] == 3 and s["filled"] == 3 and s["counts"] == [16, 0]
     plain = Pipeline("m", REL, dataclasses.replace(settings, fill_lost=False))
     plain.note_losses(2)
-    plain.feed(PointerReport(t_us=1, dx=4, dy=0))
-    assert plain.status()["lost"] == 2 and plain.status()["counts"] == [4, 0]
+    plain.feed(PointerReport(t_us=1, dx=4, dy=0, lost_before=2))
+    assert plain.status()["lost"] == 2 and plain.status()["filled"] == 0 and plain.status()["counts"] == [4, 0]
     plain.note_losses(-1)  # a reordered frame turned up late: its loss is given back
     assert plain.status()["lost"] == 1
+
+
+def test_a_late_report_replaces_the_estimate_of_its_loss():
+    """fill_lost with a reordering transport: frames 2 and 3 of 1..4 swapped on the wire.
+    Frame 3 arrives with a gap before it (frame 2 counted lost: estimated as frame 3's
+    delta), then frame 2 arrives late: its real motion replaces the estimate, so the
+    totals are exactly the device's and nothing is left estimated; without the
+    correction frame 2's motion would count twice."""
+    settings = dataclasses.replace(load_profile("mouse"), filter=CLEAN, fill_lost=True)
+    deltas = {1: (5, 1), 2: (7, -2), 3: (3, 4), 4: (1, 1)}
+    pipe = Pipeline("m", REL, settings)
+    for seq, lost_before, late in ((1, 0, False), (3, 1, False), (2, 0, True), (4, 0, False)):
+        dx, dy = deltas[seq]
+        pipe.note_losses(lost_before - late)
+        pipe.feed(PointerReport(t_us=seq * 1000, dx=dx, dy=dy, lost_before=lost_before, late=late))
+        if seq == 3:  # (status counts are in the sphere frame: HID y grows downwards)
+            assert pipe.status()["filled"] == 1 and pipe.status()["counts"] == [5 + 3 + 3, -(1 + 4 + 4)]
+    s = pipe.status()
+    assert s["counts"] == [sum(d[0] for d in deltas.values()), -sum(d[1] for d in deltas.values())]
+    assert s["filled"] == 0 and s["lost"] == 0
+    # A real loss among them keeps its estimate: 2 lost for good, 3 late after 4.
+    pipe = Pipeline("m", REL, settings)
+    for seq, lost_before, late in ((1, 0, False), (4, 2, False), (3, 0, True)):
+        dx, dy = deltas[seq]
+        pipe.feed(PointerReport(t_us=seq * 1000, dx=dx, dy=dy, lost_before=lost_before, late=late))
+    assert pipe.status()["filled"] == 1  # frame 2, estimated as frame 4's delta
+    assert pipe.status()["counts"] == [5 + 1 + 1 + 3, -(1 + 1 + 1 + 4)]
 
 
 def test_set_orientation_reset_and_no_change_is_none():

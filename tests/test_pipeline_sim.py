@@ -19,6 +19,7 @@ from arcball_hid.config import load_profile
 from arcball_hid.framing import Decoder, Hello, InputReport
 from arcball_hid.hidspec.decode import PointerDecoder
 from arcball_hid.pipeline import Pipeline
+from arcball_hid.reports import RawReport
 from firmware_sim import Faults, Firmware, Trackball, gestures
 from firmware_sim.gestures import Gesture
 from firmware_sim.truth import true_orientations
@@ -51,9 +52,10 @@ def play(g: Gesture, absolute: bool, faults: dict, **settings):
             hid = PointerDecoder(ev.descriptor)
             pipe = Pipeline("sim", hid.axes, st)
         elif isinstance(ev, InputReport):
-            # Per frame, as a source sees them: gaps before it, or a late frame giving one back.
+            # Per frame, as the serial source passes them on: the gap before it (counted, and
+            # estimated with fill_lost), or a late frame giving one back.
             pipe.note_losses(ev.lost_before - (1 if ev.late else 0))
-            pipe.feed(hid.decode_bytes(ev.data, ev.t_us))
+            pipe.feed(hid.decode(RawReport(ev.t_us, ev.data, lost_before=ev.lost_before, late=ev.late)))
             errors.append(math.degrees(arcball.quat_angle(pipe.orientation.q, ref[fw.truth.index_of(ev.seq)])))
     return fw, dec, pipe, ref, np.array(errors)
 

@@ -40,6 +40,7 @@ tests check them against ``fields.extract`` and against hid-tools.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -379,7 +380,10 @@ class PointerDecoder:
 
     def decode(self, raw: RawReport) -> PointerReport | None:
         """One report -> PointerReport, or None (no pointer fields in that report ID, short, unknown ID)."""
-        return self.decode_bytes(raw.data, raw.t_us, raw.device)
+        report = self.decode_bytes(raw.data, raw.t_us, raw.device)
+        if (raw.lost_before or raw.late) and report is not None:  # rare (serial faults): passed on
+            report = dataclasses.replace(report, lost_before=raw.lost_before, late=raw.late)
+        return report
 
     def decode_bytes(self, data: bytes, t_us: int, device: int = 0) -> PointerReport | None:
         """``decode`` without the RawReport wrapper, for hot loops."""

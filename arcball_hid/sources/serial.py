@@ -219,7 +219,8 @@ class SerialSource(Source):
         for event in decoder.events_received():
             if type(event) is InputReport:
                 # Reports before the HELLO are kept: they are delivered right after Connected.
-                reports.append(RawReport(t_us=event.t_us, data=event.data))
+                reports.append(RawReport(t_us=event.t_us, data=event.data,
+                                         lost_before=event.lost_before, late=event.late))
             elif isinstance(event, Hello):
                 if self._hello is None:
                     self._hello = event
