@@ -50,6 +50,15 @@ class LineClient:
         reader, writer = await asyncio.open_unix_connection(str(path), limit=1 << 20)
         return cls(reader, writer)
 
+    @classmethod
+    async def subscribed(cls, path) -> tuple[LineClient, dict[str, Any]]:
+        """Connect and subscribe to the one device a daemon has: (client, the current state it sent)."""
+        client = await cls.open(path)
+        await client.recv()  # hello
+        await client.send({"cmd": "subscribe"})
+        await client.recv()  # ok
+        return client, await client.recv()
+
     async def send(self, obj: Any) -> None:
         data = obj if isinstance(obj, bytes) else json.dumps(obj).encode() + b"\n"
         self.writer.write(data)

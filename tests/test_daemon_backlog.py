@@ -94,11 +94,7 @@ def test_a_backlog_in_one_read_publishes_what_report_by_report_would(workdir, mo
             await until(requested, "the source's GET_DESCRIPTOR")
             os.write(master, b"\x00" + encoder.hello(0, model.descriptor, model.name, 0x1234, model.product_id))
             await until(lambda: runner.state == "connected", "connected")
-            client = await LineClient.open(workdir / "d.sock")
-            await client.recv()  # hello
-            await client.send({"cmd": "subscribe"})
-            await client.recv()  # ok
-            start = await client.recv()  # the current state
+            client, start = await LineClient.subscribed(workdir / "d.sock")
             # The whole burst while the daemon is not reading (a stall): one write of all of it.
             data = b"".join(encoder.input_report(t, r) for t, r in reports)
             os.set_blocking(master, True)

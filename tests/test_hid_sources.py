@@ -293,11 +293,7 @@ def test_the_daemon_streams_a_hidraw_device_and_keeps_its_subscriber_across_a_re
         try:
             runner = daemon.devices["ball"]
             await until(lambda: runner.state == "connected", "connected")
-            client = await LineClient.open(work / "d.sock")
-            await client.recv()  # hello
-            await client.send({"cmd": "subscribe"})
-            await client.recv()  # ok
-            first = await client.recv()  # the current state
+            client, first = await LineClient.subscribed(work / "d.sock")
             for i in range(1, 6):
                 nodes.send("/dev/hidraw7", bytes([0x11, 0x01, 4, 0xFD, 0x00, 0x00]))  # button 1, dx 4, dy -3
             moved = [await client.recv() for _ in range(5)]
