@@ -564,10 +564,6 @@ def main() -> int:
             if t_us in last_t and (name, t_us) in written:
                 done[t_us] = max(now, done.get(t_us, 0))
         backlog_done[name] = sorted((now - written[(name, t)]) / 1e6 for t, now in done.items())
-    floor_abab = latencies(relay_arrivals, written, "floor", abab)
-    daemon_abab = latencies(daemon_arrivals, written, "daemon", abab)
-    floor_pair = latencies(relay_arrivals, written, "floor", paired)
-    daemon_pair = latencies(daemon_arrivals, written, "daemon", paired)
 
     def row(name: str, s: dict, floor: dict | None = None) -> str:
         if not s.get("n"):
@@ -579,36 +575,36 @@ def main() -> int:
                 f"{q} x{s[q] / floor[q]:.2f}" for q, _ in QUANTILES)
         return text
 
-    def machine(name: str, span: list[int], floor, daemon) -> None:
+    def phase(name: str, span: list[int], t_range: range) -> tuple[list, list, list, list]:
+        """Print one phase's rows, over every delivery and clear of the machine's pauses;
+        returns (floor, daemon, floor clear, daemon clear) samples."""
+        floor = latencies(relay_arrivals, written, "floor", t_range)
+        daemon = latencies(daemon_arrivals, written, "daemon", t_range)
+        floor_clear = latencies(relay_arrivals, written, "floor", t_range, pauses)
+        daemon_clear = latencies(daemon_arrivals, written, "daemon", t_range, pauses)
+        f, d = stats([lat for _, lat in floor]), stats([lat for _, lat in daemon])
+        print(row("floor: byte relay", f))
+        print(row("arcball-hid daemon", d, f))
         m = pauses.summary(*span)
         print(f"  machine: {m['count']} pauses over {args.pause_ms} ms in {m['seconds']:.1f} s "
               f"(longest {m['longest']:.1f} ms, {100 * m['share']:.1f}% of the time); deliveries overlapping "
-              f"one: floor {100 * (1 - len(floor[1]) / max(1, len(floor[0]))):.1f}%, "
-              f"daemon {100 * (1 - len(daemon[1]) / max(1, len(daemon[0]))):.1f}%")
-        f, d = stats([lat for _, lat in floor[1]]), stats([lat for _, lat in daemon[1]])
+              f"one: floor {100 * (1 - len(floor_clear) / max(1, len(floor))):.1f}%, "
+              f"daemon {100 * (1 - len(daemon_clear) / max(1, len(daemon))):.1f}%")
+        f, d = stats([lat for _, lat in floor_clear]), stats([lat for _, lat in daemon_clear])
         print(row("floor, no pause", f))
         print(row("daemon, no pause", d, f))
-        over = sum(1 for _, lat in daemon[1] if lat > 1.0)
-        print(f"  {name}: daemon deliveries over 1 ms clear of any pause: {over} of {len(daemon[1])} "
-              f"({100 * over / max(1, len(daemon[1])):.2f}%)")
+        over = sum(1 for _, lat in daemon_clear if lat > 1.0)
+        print(f"  {name}: daemon deliveries over 1 ms clear of any pause: {over} of {len(daemon_clear)} "
+              f"({100 * over / max(1, len(daemon_clear)):.2f}%)")
+        return floor, daemon, floor_clear, daemon_clear
 
     print(f"latency, firmware write -> subscriber recv, {args.rate} Hz, {args.subscribers} clients each, ms")
     print(f"ABAB: {args.trials} trials of {args.trial_ms} ms per system, alternating "
           f"({args.trials * trial_n * args.subscribers} deliveries expected per row)")
-    fa, da = stats([lat for _, lat in floor_abab]), stats([lat for _, lat in daemon_abab])
-    print(row("floor: byte relay", fa))
-    print(row("arcball-hid daemon", da, fa))
-    machine("ABAB", abab_ns, (floor_abab, latencies(relay_arrivals, written, "floor", abab, pauses)),
-            (daemon_abab, latencies(daemon_arrivals, written, "daemon", abab, pauses)))
+    phase("ABAB", abab_ns, abab)
     print(f"paired: {args.paired_seconds:g} s, every report to both ptys at once "
           f"({paired_n * args.subscribers} deliveries expected per row)")
-    fp, dp = stats([lat for _, lat in floor_pair]), stats([lat for _, lat in daemon_pair])
-    print(row("floor: byte relay", fp))
-    print(row("arcball-hid daemon", dp, fp))
-    machine("paired", paired_ns, (floor_pair, latencies(relay_arrivals, written, "floor", paired, pauses)),
-            (daemon_pair, latencies(daemon_arrivals, written, "daemon", paired, pauses)))
-    added = stats(added_per_report(floor_pair, daemon_pair, latencies(relay_arrivals, written, "floor", paired, pauses),
-                                   latencies(daemon_arrivals, written, "daemon", paired, pauses)))
+    added = stats(added_per_report(*phase("paired", paired_ns, paired)))
     if added.get("n"):
         print(f"  added by the daemon, per report clear of pauses (its last subscriber minus the relay's), "
               f"n={added['n']}: " + "  ".join(f"{q}={added[q]:.3f}" for q, _ in QUANTILES) + " ms")
