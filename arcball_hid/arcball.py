@@ -37,7 +37,23 @@ from typing import Union
 
 import numpy as np
 
-from arcball_hid.errors import ArcballHidError
+from arcball_hid.errors import ArcballError
+# The scalar quaternion algebra lives in its own numpy-free module (wire, state and
+# the client need it without the paper's machinery); it is part of this API too.
+from arcball_hid.quaternion import (
+    _N2_MAX,
+    _N2_MIN,
+    IDENTITY,
+    Point,
+    Quat,
+    _unit_slow,
+    quat_angle,
+    quat_conjugate,
+    quat_mul,
+    quat_normalize,
+    quat_rotate,
+    quat_to_matrix,
+)
 
 __all__ = [
     "ArcballError",
@@ -70,11 +86,8 @@ __all__ = [
     "VIEW_AXES",
 ]
 
-Point = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
 AxesSpec = Union[None, str, Sequence[Sequence[float]]]
 
-IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 VIEW_AXES: tuple[Point, Point, Point] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 # A projection shorter than this counts as "the point lies on the axis": its
@@ -86,10 +99,6 @@ _sqrt = math.sqrt  # one global lookup instead of two on the drag path
 _TWO_PI = 2.0 * math.pi
 # Below this many rows drag_batch calls drag row by row (numpy calls cost more).
 _DRAG_ROWS_MIN = 48
-
-
-class ArcballError(ArcballHidError, ValueError):
-    """A bad set-up value (radius, centre, axis, quaternion) or a NaN cursor position."""
 
 
 # --------------------------------------------------------------------------
@@ -205,26 +214,6 @@ def _constrain(px: float, py: float, pz: float, ax: float, ay: float, az: float)
     return (-ay / h, ax / h, 0.0)
 
 
-def _unit_slow(c: tuple[float, ...]) -> tuple[float, ...] | None:
-    """``c / |c|`` when squaring would over- or underflow; None for zero or non-finite ``c``.
-
-    Scales by the largest component first: for subnormal components even
-    ``hypot`` rounds, and the result would not be unit.
-    """
-    if not all(math.isfinite(v) for v in c):
-        return None
-    m = max(abs(v) for v in c)
-    if m == 0.0:
-        return None
-    u = tuple(v / m for v in c)
-    n = math.sqrt(sum(v * v for v in u))
-    return tuple(v / n for v in u)
-
-
-# Squared lengths in this range are computed without over- or underflow.
-_N2_MIN, _N2_MAX = 1e-280, 1e280
-
-
 def _unit_axis(axis: Sequence[float]) -> Point:
     ax, ay, az = (float(c) for c in axis)
     n2 = ax * ax + ay * ay + az * az
@@ -292,81 +281,6 @@ def quat_from_ball_points(p0: Sequence[float], p1: Sequence[float]) -> Quat:
         ay * bz - az * by,
         az * bx - ax * bz,
         ax * by - ay * bx,
-    )
-
-
-def quat_mul(a: Sequence[float], b: Sequence[float]) -> Quat:
-    """Hamilton product ``a b``: the rotation ``b`` followed by ``a``.
-
-    ``quat_mul(q, qstart)`` is the paper's ``qnow <- QuatMul[q, qstart]``.
-    """
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
-
-
-def quat_normalize(q: Sequence[float]) -> Quat:
-    """``q`` scaled to unit length.  Raises ``ArcballError`` for a zero or non-finite ``q``."""
-    w, x, y, z = (float(c) for c in q)
-    n2 = w * w + x * x + y * y + z * z
-    if _N2_MIN < n2 < _N2_MAX:
-        n = math.sqrt(n2)
-        return (w / n, x / n, y / n, z / n)
-    u = _unit_slow((w, x, y, z))
-    if u is None:
-        raise ArcballError(f"quaternion must be non-zero and finite, got {tuple(q)!r}")
-    return u  # type: ignore[return-value]
-
-
-def quat_conjugate(q: Sequence[float]) -> Quat:
-    """``(w, -x, -y, -z)``: the inverse rotation of a unit quaternion."""
-    w, x, y, z = q
-    return (w, -x, -y, -z)
-
-
-def quat_angle(a: Sequence[float], b: Sequence[float]) -> float:
-    """Angle in radians (``[0, pi]``) of the rotation taking orientation ``a`` to ``b``.
-
-    Sign-insensitive (``q`` and ``-q`` are one rotation) and accurate for small
-    angles (atan2 of the relative rotation's vector and scalar parts, not acos).
-    """
-    aw, ax, ay, az = quat_normalize(a)
-    bw, bx, by, bz = quat_normalize(b)
-    # r = b a*, the relative rotation.
-    rw = bw * aw + bx * ax + by * ay + bz * az
-    rx = -bw * ax + bx * aw - by * az + bz * ay
-    ry = -bw * ay + bx * az + by * aw - bz * ax
-    rz = -bw * az - bx * ay + by * ax + bz * aw
-    return 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry + rz * rz), abs(rw))
-
-
-def quat_rotate(q: Sequence[float], v: Sequence[float]) -> Point:
-    """The vector ``v`` turned by the unit quaternion ``q`` (``q v q*``)."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 (q.v x v); v' = v + w t + q.v x t
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (
-        vx + w * tx + (y * tz - z * ty),
-        vy + w * ty + (z * tx - x * tz),
-        vz + w * tz + (x * ty - y * tx),
-    )
-
-
-def quat_to_matrix(q: Sequence[float]) -> tuple[Point, Point, Point]:
-    """Row-major 3x3 rotation matrix of the unit quaternion ``q`` (column i = body axis i)."""
-    w, x, y, z = q
-    return (
-        (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)),
-        (2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)),
-        (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)),
     )
 
 

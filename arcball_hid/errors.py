@@ -12,6 +12,10 @@ class ArcballHidError(Exception):
     """Base of every error this package raises on purpose."""
 
 
+class ArcballError(ArcballHidError, ValueError):
+    """A bad set-up value (radius, centre, axis, quaternion) or a NaN cursor position."""
+
+
 class ConfigError(ArcballHidError):
     """A config file or value is wrong.  The message names file, key and what was expected."""
 
@@ -24,6 +28,10 @@ class ConfigError(ArcballHidError):
 
 class SourceError(ArcballHidError):
     """A device spec is malformed, or the device cannot be opened or has gone."""
+
+
+class OutputError(ArcballHidError):
+    """An output URL is malformed, or an output cannot be built."""
 
 
 class DescriptorError(ArcballHidError):

@@ -45,6 +45,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Union
 
+from arcball_hid.errors import ArcballError
+from arcball_hid.quaternion import quat_normalize
 from arcball_hid.reports import Orientation
 
 SOCKET_PROTOCOL_VERSION = 1
@@ -64,6 +66,7 @@ UNKNOWN_CMD = "unknown_cmd"
 UNKNOWN_DEVICE = "unknown_device"
 LINE_TOO_LONG = "line_too_long"
 INTERNAL = "internal"
+FORBIDDEN = "forbidden"  # a command that changes state, from a peer the endpoint lets read only
 
 
 def _reject_constant(name: str) -> float:
@@ -126,10 +129,6 @@ def validate_quaternion(value: Any) -> tuple[float, float, float, float]:
     comps = [_finite_float(c, "q") for c in value]
     if not any(comps):
         raise ValueError("q must not be zero")
-    # Imported here, not at the top: arcball imports numpy (70 ms), and a program that
-    # only subscribes through arcball_hid.client should not pay for it.
-    from arcball_hid.arcball import ArcballError, quat_normalize
-
     try:
         w, x, y, z = quat_normalize(comps)
     except ArcballError as exc:  # unreachable for finite non-zero input; keep ValueError's message
@@ -270,6 +269,9 @@ class Ping(_PlainCommand):
 
 Command = Union[Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping]
 COMMANDS: dict[str, Any] = {c.CMD: c for c in (Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping)}
+# The commands that change state: refused with FORBIDDEN to a read-only peer.  A new
+# command that changes state goes here too.
+CONTROL_COMMANDS: tuple[type, ...] = (Set, Reset)
 
 
 def command_from_json(data: Any) -> Command:

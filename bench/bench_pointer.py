@@ -41,7 +41,7 @@ from arcball_hid import arcball  # noqa: E402
 from arcball_hid.config import load_profile  # noqa: E402
 from arcball_hid.framing import Decoder, Hello, InputReport  # noqa: E402
 from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
-from arcball_hid.pipeline import Pipeline  # noqa: E402
+from arcball_hid.pointer.pipeline import Pipeline  # noqa: E402
 from arcball_hid.reports import RawReport  # noqa: E402
 from firmware_sim import Faults, Firmware, Trackball, gestures  # noqa: E402
 from firmware_sim.gestures import Gesture  # noqa: E402

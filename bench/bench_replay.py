@@ -44,7 +44,7 @@ from arcball_hid.commands.replay import CHUNK, device_settings, q_lines, replay 
 from arcball_hid.config import load_config  # noqa: E402
 from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
 from arcball_hid.hidspec.recording import Recording, RecordingWriter  # noqa: E402
-from arcball_hid.pipeline import Pipeline  # noqa: E402
+from arcball_hid.pointer.pipeline import Pipeline  # noqa: E402
 from arcball_hid.reports import DeviceInfo  # noqa: E402
 
 

@@ -2,7 +2,7 @@
 
 A capture is raw bytes, nothing else, so any tool (``xxd``, ``cat > /dev/pts/N``)
 can inspect or replay it.  What produced it is recorded by whoever stores it
-(``tests/golden_serial.py`` keeps the recipe next to each capture).
+(``tests/helpers/golden_serial.py`` keeps the recipe next to each capture).
 """
 
 from __future__ import annotations

@@ -25,3 +25,19 @@ def test_profiles_install_beside_the_default_config():
     data_files = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["data-files"]
     assert "configs/profiles/*.toml" in data_files["share/arcball-hid/profiles"]
     assert "configs/default.toml" in data_files["share/arcball-hid"] or "configs/*.toml" in data_files["share/arcball-hid"]
+
+
+def test_no_pass_only_exception_handlers_anywhere():
+    """A handler whose whole body is ``pass`` hides why the error is fine to drop:
+    ``contextlib.suppress`` with the reason beside it, or real handling, instead.
+    Over every Python file of the package, the firmware, the benches and the tests."""
+    import ast
+
+    files = [p for d in ("arcball_hid", "firmware_sim", "bench", "tests", "clients")
+             for p in sorted((ROOT / d).rglob("*.py"))]
+    offenders = []
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ExceptHandler) and all(isinstance(s, ast.Pass) for s in node.body):
+                offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert len(files) > 100 and offenders == []

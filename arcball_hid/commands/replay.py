@@ -280,7 +280,7 @@ def replay(path: Path, out: TextIO, err: TextIO, *, config_path: str | None = No
             raise ArcballHidError(f"{path}: device {index} ({recording.infos[index].name}): {exc}") from None
     if not events:
         from arcball_hid.config import load_config
-        from arcball_hid.pipeline import Pipeline
+        from arcball_hid.pointer.pipeline import Pipeline
 
         config = load_config(config_path)
         for index in indexes:

@@ -1,4 +1,4 @@
-"""``arcball-hid run``: the daemon (see ``arcball_hid.daemon``).
+"""``arcball-hid run``: the daemon (see ``arcball_hid.service.daemon``).
 
 With no ``--device`` and no device in the config it runs on the built-in
 simulator (``sim``: a trackball playing a demo gesture over a pty), so it works
@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from arcball_hid.daemon import Options, resolve_config, run_daemon, setup_logging
+    from arcball_hid.service.daemon import Options, resolve_config, run_daemon
+    from arcball_hid.service.logs import setup_logging
 
     options = Options(
         config_path=args.config,

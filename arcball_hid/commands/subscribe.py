@@ -20,29 +20,11 @@ from collections.abc import Sequence
 
 from arcball_hid import wire
 from arcball_hid.errors import ArcballHidError
+from arcball_hid.quaternion import euler_xyz, quat_to_matrix
 
 NAME = "subscribe"
 HELP = "print the live orientation stream of a running daemon"
 FORMATS = ("json", "text", "euler", "matrix")
-
-
-def rotation_matrix(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
-    """Unit quaternion [w, x, y, z] -> 3x3 rotation matrix (rows), acting on column vectors."""
-    w, x, y, z = q
-    return (
-        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
-        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
-        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
-    )
-
-
-def euler_xyz(q: Sequence[float]) -> tuple[float, float, float]:
-    """Static-axes x, y, z angles in radians (R = Rz(az)·Ry(ay)·Rx(ax))."""
-    m = rotation_matrix(q)
-    cy = math.hypot(m[0][0], m[1][0])
-    if cy > 1e-9:
-        return (math.atan2(m[2][1], m[2][2]), math.atan2(-m[2][0], cy), math.atan2(m[1][0], m[0][0]))
-    return (math.atan2(-m[1][2], m[1][1]), math.atan2(-m[2][0], cy), 0.0)  # gimbal lock: put it all in x
 
 
 def format_message(msg: wire.OrientationMessage, fmt: str) -> str:
@@ -53,7 +35,7 @@ def format_message(msg: wire.OrientationMessage, fmt: str) -> str:
     if fmt == "euler":
         return head + " " + " ".join(f"{math.degrees(a):+.3f}" for a in euler_xyz(msg.q))
     if fmt == "matrix":
-        return head + " " + " ".join(f"{v:+.6f}" for row in rotation_matrix(msg.q) for v in row)
+        return head + " " + " ".join(f"{v:+.6f}" for row in quat_to_matrix(msg.q) for v in row)
     q = " ".join(f"{c:+.5f}" for c in msg.q)
     ax, ay, az = (math.degrees(a) for a in euler_xyz(msg.q))
     extra = ""

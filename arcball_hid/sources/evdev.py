@@ -36,7 +36,7 @@ from arcball_hid.errors import SourceError
 from arcball_hid.hidspec import usages as hut
 from arcball_hid.reports import DeviceInfo, RawReport
 from arcball_hid.sources.base import Source, SourceGone
-from arcball_hid.sources.hidraw import node_open_error
+from arcball_hid.sources._node import node_open_error
 
 # Codes from linux/input-event-codes.h (python-evdev's ecodes has the same names).
 EV_SYN, EV_KEY, EV_REL, EV_ABS = 0x00, 0x01, 0x02, 0x03

@@ -39,9 +39,9 @@ from arcball_hid.errors import DescriptorError, SourceError
 from arcball_hid.hidspec import usages as hut
 from arcball_hid.hidspec.descriptor import ReportDescriptor
 from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.sources._node import UDEV_RULE, node_open_error, parse_ids, permission_hint
 from arcball_hid.sources.base import Source, SourceGone, split_url
 
-UDEV_RULE = "configs/70-arcball-hid.rules"
 SYSFS_HIDRAW = Path("/sys/class/hidraw")
 HIDRAW_NODE = re.compile(r"/dev/hidraw\d+")
 POLL_S = 0.001
@@ -51,22 +51,6 @@ POINTER_USAGES = {hut.GD_MOUSE, hut.GD_POINTER, hut.GD_MULTI_AXIS}
 
 # hidapi's hid_bus_type (hidapi >= 0.14) -> linux/input.h BUS_*
 BUS_FROM_HIDAPI = {1: 0x03, 2: 0x05, 3: 0x18, 4: 0x1C}
-
-
-def permission_hint(node: str) -> str:
-    return (f"permission denied on {node}: install the udev rule {UDEV_RULE} "
-            f"(sudo cp {UDEV_RULE} /etc/udev/rules.d/ && sudo udevadm control --reload && sudo udevadm trigger), "
-            "then replug the device")
-
-
-def node_open_error(url: str, node: str, exc: OSError) -> SourceError:
-    """The error to raise for a device node that would not open: gone (the reconnect loop
-    waits for it), no permission (pointing to the udev rule), or the system's reason."""
-    if isinstance(exc, FileNotFoundError):
-        return SourceGone(f"{url!r}: {node} does not exist (device unplugged?)")
-    if isinstance(exc, PermissionError):
-        return SourceError(f"{url!r}: {permission_hint(node)}")
-    return SourceError(f"{url!r}: cannot open {node}: {exc.strerror or exc}")
 
 
 def sysfs_descriptor(node: str) -> bytes | None:
@@ -198,13 +182,6 @@ def _text(value: Any) -> str:
 def is_pointer_entry(entry: dict) -> bool:
     usage = (entry.get("usage_page", 0) << 16) | entry.get("usage", 0)
     return usage in POINTER_USAGES or entry.get("usage_page") == hut.DIGITIZERS
-
-
-def parse_ids(text: str, url: str, grammar: str) -> tuple[int, int, str]:
-    match = re.fullmatch(r"([0-9a-fA-F]{1,4}):([0-9a-fA-F]{1,4})(?::(.+))?", text)
-    if match is None:
-        raise SourceError(f"{url!r}: expected {grammar} with VID and PID in hex")
-    return int(match.group(1), 16), int(match.group(2), 16), match.group(3) or ""
 
 
 def _hid():

@@ -23,7 +23,7 @@ import time
 from arcball_hid.errors import SourceError
 from arcball_hid.reports import DeviceInfo, RawReport
 from arcball_hid.sources.base import Source, SourceGone
-from arcball_hid.sources.hidraw import UDEV_RULE, parse_ids
+from arcball_hid.sources._node import UDEV_RULE, parse_ids
 
 HID_CLASS = 3
 BOOT_MOUSE_PROTOCOL = 2

@@ -1,0 +1,34 @@
+"""Open an output by URL, the way ``sources`` opens a device.
+
+Every publisher of the orientation stream other than the Unix socket lives
+here, one module per scheme, each a thin adapter over ``base.Output``:
+``open_output("osc://127.0.0.1:9000/arcball")`` imports the module
+registered for the scheme and builds its ``OUTPUT`` class (it connects when
+the daemon starts it).  Each module documents its grammar in its header and
+in ``GRAMMAR``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from urllib.parse import urlsplit
+
+from arcball_hid.errors import OutputError
+from arcball_hid.outputs.base import Output
+
+# scheme -> module under arcball_hid.outputs that exports ``Output`` subclass ``OUTPUT``.
+SCHEMES: dict[str, str] = {}
+
+
+def open_output(url: str, *, name: str = "") -> Output:
+    """Build (not yet start) the output for ``url``.  Raises OutputError naming the known schemes."""
+    scheme = urlsplit(url).scheme.lower()
+    module_name = SCHEMES.get(scheme)
+    if module_name is None:
+        known = ", ".join(f"{s}://" for s in SCHEMES) or "none yet"
+        raise OutputError(f"{url!r}: unknown output scheme {scheme!r} (known: {known})")
+    try:
+        module = importlib.import_module(f"arcball_hid.outputs.{module_name}")
+    except ModuleNotFoundError as exc:
+        raise OutputError(f"{url!r}: the {scheme}:// output is not available ({exc})") from None
+    return module.OUTPUT(url, name=name)

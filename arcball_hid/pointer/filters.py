@@ -1,0 +1,245 @@
+"""Jitter removal on the cursor position, without lag in motion.
+
+Rules of this module (libinput's ``filter.h`` is the model: a swappable stage,
+time always an argument):
+
+* Time is passed in as ``t_us`` (integer microseconds); nothing here reads a
+  clock.  A time that does not advance (duplicated or reordered reports) never
+  divides by zero: the stage keeps its output for that step.
+* ``Filter`` is the protocol of a 2-D position filter; ``OneEuroFilter`` is
+  Casiez, Roussel and Vogel's 1-euro filter (CHI 2012) with one speed for
+  both axes (so a diagonal motion is not distorted); ``NoFilter`` passes through.
+* ``DeadBand`` works on integer counts: the output holds until the input has
+  moved more than ``band`` counts on an axis, then jumps to the input exactly;
+  while the motion goes on in the same direction it follows every count.
+  ``band = 2`` holds through +-1 count of sensor jitter.
+* ``PositionFilter`` is the chain the pipeline uses: dead band (counts), then
+  the frame's conversion to radii, then the 1-euro filter, and a *settle* rule:
+  when the counts have not changed for ``settle_ms`` the output snaps to the
+  exact position (so a gesture always ends exactly where the counts say, and a
+  device at rest shows no drift at all).
+* Reports are the samples; ``tick`` only applies the settle rule, and does
+  so as of the time the rule fell due (not the tick's time), so that ticking
+  often, rarely or never (``Pipeline.feed`` ticks to each report's time
+  first) leaves the same state.
+  The 1-euro filter's clock is the latest report's time: a reset at a tick
+  (``reset(..., at_report=False)``, the settle snap in ``tick``) keeps it
+  there.  A tick's time may run ahead of reports still to come (the daemon
+  ticks at "last report + host time since", and a backlog read late carries
+  earlier device times); were the filter's clock set to it, those reports
+  would look reordered (no time passed) and the output would freeze until
+  device time caught up.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+from arcball_hid.pointer.settings import FilterSettings
+from arcball_hid.pointer.coords import Counts, Cursor, SensorFrame
+
+_TWO_PI = 2.0 * math.pi
+
+
+class Filter(Protocol):
+    """A 2-D position filter.  Call ``reset`` to start, then ``filter`` per sample."""
+
+    def filter(self, x: float, y: float, t_us: int) -> tuple[float, float]:
+        """The filtered position after the sample (x, y) at ``t_us``."""
+
+    def reset(self, x: float, y: float, t_us: int) -> None:
+        """Forget the past: the output is (x, y) from ``t_us`` on."""
+
+
+class NoFilter:
+    """The identity filter (``filter.enabled = false``)."""
+
+    __slots__ = ()
+
+    def filter(self, x: float, y: float, t_us: int) -> tuple[float, float]:
+        return x, y
+
+    def reset(self, x: float, y: float, t_us: int) -> None:
+        return None
+
+
+class OneEuroFilter:
+    """The 1-euro filter on a 2-D position (positions in radii, speeds in radii/s).
+
+    cutoff = ``min_cutoff_hz`` + ``beta`` * speed, where speed is the low-passed
+    (``d_cutoff_hz``) magnitude of the velocity: slow motion is smoothed hard,
+    fast motion passes with little lag.
+    """
+
+    __slots__ = ("min_cutoff_hz", "beta", "d_cutoff_hz", "_t", "_x", "_y", "_dx", "_dy")
+
+    def __init__(self, min_cutoff_hz: float = 1.0, beta: float = 0.0, d_cutoff_hz: float = 1.0) -> None:
+        if not (min_cutoff_hz > 0 and d_cutoff_hz > 0 and beta >= 0):
+            raise ValueError("1-euro filter: min_cutoff_hz and d_cutoff_hz must be > 0, beta >= 0")
+        self.min_cutoff_hz = float(min_cutoff_hz)
+        self.beta = float(beta)
+        self.d_cutoff_hz = float(d_cutoff_hz)
+        self._t: int | None = None
+        self._x = self._y = 0.0
+        self._dx = self._dy = 0.0
+
+    def reset(self, x: float, y: float, t_us: int) -> None:
+        self._t = t_us
+        self._x, self._y = x, y
+        self._dx = self._dy = 0.0
+
+    def filter(self, x: float, y: float, t_us: int) -> tuple[float, float]:
+        if self._t is None:
+            self.reset(x, y, t_us)
+            return x, y
+        dt = (t_us - self._t) * 1e-6
+        if dt <= 0.0:
+            return self._x, self._y  # no time passed (or a reordered report): keep the output
+        self._t = t_us
+        # Velocity against the previous *filtered* value, as in the paper.  Each alpha is the
+        # exponential low-pass's 1 / (1 + tau / dt) with tau = 1 / (2 pi cutoff).
+        ad = 1.0 / (1.0 + 1.0 / (_TWO_PI * self.d_cutoff_hz * dt))
+        self._dx += ad * ((x - self._x) / dt - self._dx)
+        self._dy += ad * ((y - self._y) / dt - self._dy)
+        cutoff = self.min_cutoff_hz + self.beta * math.hypot(self._dx, self._dy)
+        a = 1.0 / (1.0 + 1.0 / (_TWO_PI * cutoff * dt))
+        self._x += a * (x - self._x)
+        self._y += a * (y - self._y)
+        return self._x, self._y
+
+
+class DeadBand:
+    """Integer dead band with hysteresis and backlash, per axis.
+
+    An axis holds until its input has moved more than ``band`` counts, then jumps
+    to the input exactly.  Once moving, a further step *in the same direction*
+    within ``follow_us`` of the last one is followed at once (so slow, steady
+    motion is not held back by the band); a reversal needs the band again.
+    Sensor jitter at rest reverses all the time, so it stays inside the band.
+    """
+
+    __slots__ = ("band", "follow_us", "x", "y", "sx", "sy", "tx", "ty")
+
+    def __init__(self, band: int, follow_us: int = 0) -> None:
+        if band < 0:
+            raise ValueError("dead band must be >= 0 counts")
+        self.band = int(band)
+        self.follow_us = int(follow_us)
+        self.reset(0, 0)
+
+    def reset(self, x: int, y: int) -> None:
+        self.x, self.y = x, y
+        self.sx = self.sy = 0  # direction of the last motion per axis (0 = at rest)
+        self.tx = self.ty = 0
+
+    def filter(self, x: int, y: int, t_us: int = 0) -> tuple[int, int]:
+        """The held position after input (x, y) at ``t_us``."""
+        d = x - self.x
+        if d:
+            s = 1 if d > 0 else -1
+            if (s == self.sx and t_us - self.tx < self.follow_us) or abs(d) > self.band:
+                self.x, self.sx, self.tx = x, s, t_us
+        d = y - self.y
+        if d:
+            s = 1 if d > 0 else -1
+            if (s == self.sy and t_us - self.ty < self.follow_us) or abs(d) > self.band:
+                self.y, self.sy, self.ty = y, s, t_us
+        return self.x, self.y
+
+
+class PositionFilter:
+    """Dead band -> counts to radii -> 1-euro, with the settle rule (see the module rules).
+
+    Call ``reset(counts, t_us)`` when the cursor jumps (start, return to center),
+    ``feed(counts, t_us)`` per report, ``tick(t_us)`` when time passes without
+    reports.  ``held`` is the dead-banded integer position: a change of it is
+    what the clutch calls motion.
+    """
+
+    __slots__ = ("frame", "settings", "band", "euro", "settle_us", "raw", "held", "out",
+                 "_t_raw", "_t_held", "_snapped", "_t_report")
+
+    def __init__(self, settings: FilterSettings, frame: SensorFrame) -> None:
+        self.frame = frame
+        self.settings = settings
+        self.settle_us = int(round(settings.settle_ms * 1000))
+        self.band = DeadBand(settings.dead_band, self.settle_us)
+        self.euro: Filter = (OneEuroFilter(settings.min_cutoff_hz, settings.beta, settings.d_cutoff_hz)
+                             if settings.enabled else NoFilter())
+        self.settle_us = int(round(settings.settle_ms * 1000))
+        self._t_report = 0  # the latest report's time: the 1-euro filter's clock
+        self.reset(Counts(0, 0), 0)
+
+    def reset(self, counts: Counts, t_us: int, at_report: bool = True) -> Cursor:
+        """The cursor jumps to ``counts`` at ``t_us``.  ``at_report`` false: the jump is
+        not part of a report (a tick ended a drag, a command): the 1-euro's clock stays at
+        the latest report's time (see the module rules)."""
+        self.raw = counts
+        self.band.reset(counts.x, counts.y)
+        self.held = counts
+        self.out = self.frame.to_cursor(counts)
+        if at_report:
+            self._t_report = max(self._t_report, t_us)
+        self.euro.reset(self.out.x, self.out.y, t_us if at_report else self._t_report)
+        self._t_raw = self._t_held = t_us
+        self._snapped = True
+        return self.out
+
+    def feed(self, counts: Counts, t_us: int) -> Cursor:
+        """The filtered cursor after new counts at ``t_us``."""
+        if counts != self.raw:
+            self.raw = counts
+            self._t_raw = t_us
+        if t_us > self._t_report:
+            self._t_report = t_us
+        raw = self.raw
+        still = t_us - self._t_raw >= self.settle_us
+        hx, hy = self.band.filter(raw.x, raw.y, t_us)
+        if still and (hx != raw.x or hy != raw.y):
+            # The counts have stayed put inside the band: that is where the device rests.
+            self.band.reset(raw.x, raw.y)
+            hx, hy = raw.x, raw.y
+        held = Counts(hx, hy)
+        if held != self.held:
+            self.held = held
+            self._t_held = t_us
+        target = self.frame.to_cursor(held)
+        if not self.settings.enabled or (still and held == raw) or t_us - self._t_held >= self.settle_us:
+            if not self._snapped or self.out != target:
+                self.euro.reset(target.x, target.y, t_us)
+            self.out = target
+            self._snapped = held == raw
+            return target
+        self._snapped = False
+        x, y = self.euro.filter(target.x, target.y, t_us)
+        self.out = Cursor(x, y)
+        return self.out
+
+    def tick(self, t_us: int) -> Cursor | None:
+        """Time passes without reports: what the settle rule makes due by ``t_us``; the
+        new output if that changed it, else None.
+
+        ``settle_ms`` after the held position last changed, the output snaps to it
+        (the 1-euro forgets its lag); ``settle_ms`` after the counts last changed,
+        the dead band lets go and the output is exactly the counts.  Each happens as
+        of the time it fell due, so one late tick leaves what many early ones would.
+        """
+        if self._snapped:
+            return None
+        before = self.out
+        release = self._t_raw + self.settle_us
+        if t_us >= release:
+            raw = self.raw
+            if self.held != raw:
+                # The counts have stayed put inside the band: that is where the device rests.
+                self.band.reset(raw.x, raw.y)
+                self.held = raw
+                self._t_held = release
+        elif t_us - self._t_held < self.settle_us:
+            return None
+        target = self.frame.to_cursor(self.held)
+        self.euro.reset(target.x, target.y, self._t_report)
+        self.out = target
+        self._snapped = self.held == self.raw
+        return target if target != before else None

@@ -1,0 +1,381 @@
+"""The daemon: config -> device runners -> the socket server, the outputs and the state file.
+
+One ``DeviceRunner`` (``runner.py``) per configured device, each with its own
+source, decoder, pipeline (so its own Arcball) and name.  Every orientation a
+runner produces comes back through ``Daemon.publish``, once per device read,
+and goes to the Unix-socket server (``server.py``), to every output
+(``arcball_hid.outputs``: each keeps a bounded, conflated mailbox and sends
+from its own task) and to the state file.
+
+Rules:
+
+* The device side never waits for a subscriber or an output: ``publish``
+  never awaits, outputs take what they are offered and send later, and the
+  state file is written from a worker thread.
+* A device that goes away keeps its orientation; when it comes back (the
+  source reconnects by itself), a new pipeline starts from that orientation.
+  Subscribers stay connected throughout and see ``status`` change.
+* Bad input never stops the daemon: a report the decoder cannot use is
+  counted there; a device whose descriptor has nothing usable is reported in
+  ``status`` (state "unusable") and its reports are ignored; an exception in
+  one device's task is logged and the device restarted after a pause.
+* Signals: SIGTERM/SIGINT stop cleanly (state flushed, socket removed,
+  ``STOPPING=1``); SIGHUP reloads the config file: devices added, removed or
+  changed are started, stopped or restarted (keeping their orientation);
+  ``[daemon]`` changes other than ``log_level`` need a restart (logged).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import gc
+import logging
+import os
+import signal
+import time
+from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from arcball_hid import __version__
+from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
+from arcball_hid.errors import ArcballHidError, ConfigError
+from arcball_hid.outputs.base import Output
+from arcball_hid.paths import default_config_path, default_socket_path, default_state_path
+from arcball_hid.quaternion import IDENTITY
+from arcball_hid.reports import Orientation
+from arcball_hid.service import systemd
+from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
+from arcball_hid.service.server import Server
+from arcball_hid.service.state import StateFile
+
+log = logging.getLogger("arcball_hid.service.daemon")
+
+
+# ---------------------------------------------------------------------------
+# The daemon
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Options:
+    """What ``arcball-hid run`` passes in (command-line overrides of the config file)."""
+
+    config_path: str | None = None
+    devices: tuple[str, ...] = ()
+    socket: str = ""
+    state_file: str = ""
+    tcp: str = ""
+
+
+def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
+    """``--device`` specs (``URL`` or ``NAME=URL``) -> a Config with those devices and ``base``'s daemon keys.
+
+    A device without a name is named after its scheme (``sim``, ``serial``, ...),
+    with ``-2``, ``-3`` on repeats.  Raises ConfigError like a config file would.
+    """
+    tables: list[dict[str, Any]] = []
+    used: set[str] = set()
+    for spec in specs:
+        name, sep, url = spec.partition("=")
+        if not sep or any(c in name for c in ":?/") or not name:
+            name, url = "", spec
+        if not name:
+            scheme = url.split(":", 1)[0].split("?", 1)[0] or "device"
+            name, n = scheme, 2
+            while name in used:
+                name, n = f"{scheme}-{n}", n + 1
+        used.add(name)
+        tables.append({"name": name, "url": url})
+    checked = config_from_dict({"device": tables}, path="--device")
+    return replace(base, devices=checked.devices)
+
+
+def resolve_config(options: Options) -> Config:
+    """Load the config file (or the built-in defaults) and apply the command-line options."""
+    path = options.config_path
+    if path is None and default_config_path().is_file():
+        path = str(default_config_path())
+    config = load_config(path)
+    if options.devices:
+        config = device_specs_to_config(options.devices, config)
+    elif not config.devices:
+        config = device_specs_to_config(["sim"], config)
+    daemon = config.daemon
+    if options.socket:
+        daemon = replace(daemon, socket=options.socket)
+    if options.state_file:
+        daemon = replace(daemon, state_file=options.state_file)
+    if options.tcp:
+        try:
+            daemon = replace(daemon, tcp=options.tcp)
+        except ValueError as exc:
+            raise ConfigError(str(exc), path="--tcp") from None
+    return replace(config, daemon=daemon)
+
+
+class Daemon:
+    """The running service.  Call order: ``await start()``, then ``await wait()`` (returns after
+    ``request_stop()`` or a signal), then ``await stop()``.  ``run_daemon`` does all three."""
+
+    def __init__(self, config: Config, options: Options | None = None) -> None:
+        self.config = config
+        self.options = options or Options()
+        self.socket_path = Path(config.daemon.socket) if config.daemon.socket else default_socket_path()
+        self.state = StateFile(
+            Path(config.daemon.state_file) if config.daemon.state_file else default_state_path(),
+            config.daemon.state_interval_ms,
+        )
+        self.server = Server(self, max_line_bytes=config.daemon.max_line_bytes)
+        self.devices: dict[str, DeviceRunner] = {}
+        # Every publisher of the stream other than the socket server (arcball_hid.outputs).
+        self.outputs: list[Output] = []
+        self._stop = asyncio.Event()
+        self._state_task: asyncio.Task[None] | None = None
+        self._state_wake = asyncio.Event()  # ends the state loop's wait early (stop)
+        self._state_stopping = False
+        self._reload_task: asyncio.Task[None] | None = None
+        self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
+        self._stopping = False  # stop() began: no reload starts any more
+        self._started = False
+
+    # -- server.Controller ------------------------------------------------------
+    def device_names(self) -> list[str]:
+        return list(self.devices)
+
+    def orientation(self, device: str) -> Orientation:
+        return self.devices[device].orientation
+
+    def set_orientation(self, device: str, q: tuple[float, float, float, float]) -> Orientation:
+        """The server publishes the result to its subscribers itself (the requester's reply comes first)."""
+        o = self.devices[device].set_orientation(q)
+        self._publish_beside_server([o])
+        return o
+
+    def reset(self, device: str) -> Orientation:
+        o = self.devices[device].reset()
+        self._publish_beside_server([o])
+        return o
+
+    # -- the stream -----------------------------------------------------------
+    def publish(self, batch: list[Orientation]) -> None:
+        """A device runner's orientations of one read, in order: to the socket, the outputs, the state file."""
+        self.server.publish_batch(batch)
+        self._publish_beside_server(batch)
+
+    def _publish_beside_server(self, batch: list[Orientation]) -> None:
+        for output in self.outputs:
+            output.offer(batch)
+        last = batch[-1]
+        self.state.update(last.device, last.q)
+
+    def add_output(self, output: Output) -> None:
+        """Publish to ``output`` too (started now if the daemon runs, else by ``start``)."""
+        self.outputs.append(output)
+        if self._started:
+            output.start()
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "pid": os.getpid(),
+            "config": self.config.path,
+            "state_file": str(self.state.path),
+            "state": dict(self.state.counters),
+            "devices": [d.status() for d in self.devices.values()],
+            "outputs": [o.status() for o in self.outputs],
+        }
+
+    # -- lifecycle --------------------------------------------------------------
+    async def start(self) -> None:
+        """Restore state, listen, start the devices.  Raises ArcballHidError (e.g. socket in use)."""
+        restored = self.state.load()
+        if restored:
+            log.info("state restored file=%s devices=%s", self.state.path, ",".join(sorted(restored)))
+        inherited = systemd.listen_fds()
+        if inherited:
+            for sock in inherited:
+                await self.server.adopt(sock)
+        else:
+            d = self.config.daemon
+            await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group)
+        if self.config.daemon.tcp:
+            from arcball_hid.paths import parse_hostport  # the one HOST:PORT reader (config checked it)
+
+            host, port = parse_hostport(self.config.daemon.tcp)
+            await self.server.listen_tcp(host, port, allow_remote=self.config.daemon.tcp_allow_remote)
+        for dev in self.config.devices:
+            self._add_device(dev)
+        for output in self.outputs:
+            output.start()
+        self._started = True
+        self._state_task = asyncio.get_running_loop().create_task(self._state_loop(), name="state")
+        self._install_signals()
+        # Everything allocated so far (modules, numpy, config) lives as long as the daemon:
+        # move it out of the collector's sight, so a full collection scans only what the
+        # stream allocates and takes microseconds, not the milliseconds that show up as
+        # latency spikes at 1 kHz.
+        gc.collect()
+        gc.freeze()
+        log.info(
+            "started version=%s pid=%d socket=%s devices=%s",
+            __version__, os.getpid(), ",".join(self.server.addresses), ",".join(self.devices),
+        )
+        systemd.notify(f"READY=1\nSTATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+
+    def _add_device(self, dev: DeviceConfig) -> None:
+        q = self.state.orientations.get(dev.name, IDENTITY)
+        runner = DeviceRunner(dev, q, self.publish)
+        self.devices[dev.name] = runner
+        runner.start()
+
+    def _install_signals(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            loop.add_signal_handler(signal.SIGTERM, self.request_stop, "SIGTERM")
+            loop.add_signal_handler(signal.SIGINT, self.request_stop, "SIGINT")
+            loop.add_signal_handler(signal.SIGHUP, self.request_reload)
+        except (NotImplementedError, RuntimeError, ValueError):  # not the main thread (tests) or no signals
+            log.debug("signal handlers not installed (not in the main thread)")
+
+    def request_stop(self, why: str = "request") -> None:
+        log.info("stopping reason=%s", why)
+        self._stop.set()
+
+    def request_reload(self) -> None:
+        """SIGHUP: reload now, or once more right after the reload that is running.
+
+        HUPs that arrive during a reload are not dropped (the config may have changed
+        again after that reload read it); any number of them give one more reload.
+        """
+        if self._stopping:
+            return
+        self._reload_pending = True
+        if self._reload_task is None or self._reload_task.done():
+            self._reload_task = asyncio.get_running_loop().create_task(self._reload_while_pending(), name="reload")
+
+    async def _reload_while_pending(self) -> None:
+        while self._reload_pending:
+            self._reload_pending = False
+            await self.reload()
+
+    async def wait(self) -> None:
+        await self._stop.wait()
+
+    async def stop(self) -> None:
+        systemd.notify("STOPPING=1")
+        self._stopping, self._reload_pending = True, False
+        if self._reload_task is not None and not self._reload_task.done():
+            # A reload starts and stops devices: let its pass end (bounded by the runners'
+            # STOP_WAIT_S), so that no device it starts outlives the stop below.
+            try:
+                await self._reload_task
+            except Exception:  # logged; the shutdown goes on
+                log.exception("reload failed")
+        for runner in list(self.devices.values()):
+            await runner.stop()
+        for output in self.outputs:
+            await output.stop()
+        if self._state_task is not None:
+            # Not task.cancel(): that would not stop a write already running in its worker
+            # thread, and that older snapshot could then land after the flush below.  The
+            # loop ends by itself once its write (if any) is done.
+            self._state_stopping = True
+            self._state_wake.set()
+            try:
+                await self._state_task
+            except Exception:  # a bug in the loop must not keep the final flush from running
+                log.exception("state loop failed")
+            self._state_task = None
+        self.state.flush(time.monotonic_ns())
+        await self.server.close()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+            # The errors _install_signals tolerates: handlers that were never installed
+            # (not the main thread, or a loop without signal support) need no removal.
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.remove_signal_handler(sig)
+        log.info("stopped")
+
+    async def reload(self) -> None:
+        """One pass: re-read the config file; start/stop/restart the devices that changed.
+
+        Signals go through ``request_reload``, which never runs two passes at once.
+        """
+        try:
+            new = resolve_config(self.options)
+        except ArcballHidError as exc:
+            log.error("reload failed, keeping the running config: %s", exc)
+            return
+        if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
+            log.warning("reload: [daemon] settings other than log_level take effect after a restart")
+        logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
+        old = {d.name: d for d in self.config.devices}
+        fresh = {d.name: d for d in new.devices}
+        for name in list(self.devices):
+            if name not in fresh or fresh[name] != old.get(name):
+                runner = self.devices.pop(name)
+                self.state.update(name, runner.orientation.q)
+                await runner.stop()
+        for name, dev in fresh.items():
+            if name not in self.devices:
+                self._add_device(dev)
+        self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
+        log.info("reloaded devices=%s", ",".join(self.devices))
+        systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+
+    async def _state_loop(self) -> None:
+        """Write the state file every interval while it changed, until ``stop()`` sets the flag.
+
+        Never cancelled: ``stop()`` wakes it and awaits it, so a write in flight
+        finishes before the final flush.
+        """
+        loop = asyncio.get_running_loop()
+        interval = self.state.interval_ns / 1e9
+        while not self._state_stopping:
+            timer = loop.call_later(interval, self._state_wake.set)
+            try:
+                await self._state_wake.wait()
+            finally:
+                timer.cancel()
+            self._state_wake.clear()
+            if self._state_stopping:
+                return
+            now = time.monotonic_ns()
+            if self.state.due(now):
+                data = self.state.snapshot()
+                # fsync may take milliseconds: never on the loop the devices run on.
+                await asyncio.to_thread(self.state.write, data)
+                self.state.written(now)
+
+
+async def run_daemon(
+    config: Config,
+    options: Options | None = None,
+    *,
+    companion: Callable[[Daemon], Awaitable[None]] | None = None,
+) -> int:
+    """Start, serve until stopped (signal, ``request_stop``, or ``companion`` returning), stop.
+
+    ``companion(daemon)`` runs beside the daemon in the same loop (``run --show``
+    prints the stream with it); when it returns the daemon stops.  Returns 0.
+    """
+    daemon = Daemon(config, options)
+    await daemon.start()
+    extra = asyncio.get_running_loop().create_task(companion(daemon)) if companion is not None else None
+    if extra is not None:
+        extra.add_done_callback(lambda _t: daemon.request_stop("done"))
+    try:
+        await daemon.wait()
+    finally:
+        if extra is not None and not extra.done():
+            extra.cancel()
+            # asyncio.wait, not await: it raises neither the companion's cancellation nor
+            # its error (that one is re-raised below, after the stop), and a cancellation
+            # of run_daemon itself still goes through.
+            await asyncio.wait([extra])
+        await daemon.stop()
+    if extra is not None and not extra.cancelled() and extra.exception() is not None:
+        raise extra.exception()  # type: ignore[misc]
+    return 0

@@ -1,0 +1,166 @@
+"""The state file: each device's last orientation, kept across restarts and crashes.
+
+Rules:
+
+* The file is small JSON: ``{"version": 1, "devices": {"NAME": {"q": [w, x, y, z]}}}``.
+* It is written atomically: a temp file in the same directory, ``fsync``,
+  ``os.replace``, then ``fsync`` of the directory.  A crash at any point
+  (even ``kill -9`` in the middle of a write) leaves either the old or the new
+  file, never a torn one.
+* The daemon writes at most every ``interval_ms`` (default 100 ms) and only when
+  something changed (``StateFile.due(now_ns)``), so a crash loses at most that
+  much rotation and an idle daemon never touches the disk.
+* Reading never raises: a missing file is the first start; a corrupt file,
+  or a bad entry in it, is logged and ignored (the devices start at identity).
+
+Time is an argument (``now_ns``); this module does not read the clock.  It does
+file I/O and nothing else, so the daemon may call ``write`` from a worker thread
+with bytes it took from ``snapshot()`` in the event loop.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from arcball_hid.wire import validate_quaternion
+
+log = logging.getLogger("arcball_hid.service.state")
+
+STATE_VERSION = 1
+Quat = tuple[float, float, float, float]
+
+
+def encode_state(orientations: dict[str, Quat]) -> bytes:
+    """Orientations by device name -> the file's bytes (inverse: ``decode_state``)."""
+    body = {"version": STATE_VERSION, "devices": {name: {"q": list(q)} for name, q in sorted(orientations.items())}}
+    return (json.dumps(body, indent=1, allow_nan=False) + "\n").encode("utf-8")
+
+
+def decode_state(data: bytes, *, origin: str = "state") -> dict[str, Quat]:
+    """The file's bytes -> orientations.  Raises ValueError for a file that is not a state file;
+    skips (and logs) single bad entries, normalizing every quaternion kept."""
+    try:
+        body: Any = json.loads(data.decode("utf-8"), parse_constant=_reject)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"not JSON ({exc})") from None
+    if not isinstance(body, dict) or body.get("version") != STATE_VERSION or not isinstance(body.get("devices"), dict):
+        raise ValueError(f'expected {{"version": {STATE_VERSION}, "devices": {{...}}}}')
+    result: dict[str, Quat] = {}
+    for name, entry in body["devices"].items():
+        try:
+            if not isinstance(entry, dict):
+                raise ValueError("entry is not an object")
+            result[name] = validate_quaternion(entry.get("q"))
+        except ValueError as exc:
+            log.warning("state file %s: device %r ignored: %s", origin, name, exc)
+    return result
+
+
+def _reject(name: str) -> float:
+    raise ValueError(f"{name} is not valid JSON")
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Replace ``path`` by ``data`` atomically and durably.  Raises OSError."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # A fresh temp name per write: two writes in flight at once (a worker thread's
+    # and the shutdown flush) must never share, truncate or rename each other's file.
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = Path(tmp_name)
+    try:
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed write leaves no temp file behind
+        raise
+    # The rename is durable only once the directory entry is on disk.
+    dir_fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+class StateFile:
+    """Orientation per device, mirrored to ``path``.
+
+    Call order: ``load()`` once at start; ``update(name, q)`` on every change;
+    when ``due(now_ns)``, take ``snapshot()`` and ``write(data)`` (from a worker
+    thread if you like) then ``written(now_ns)``; ``flush(now_ns)`` at shutdown.
+    """
+
+    def __init__(self, path: Path | str, interval_ms: int = 100) -> None:
+        self.path = Path(path)
+        self.interval_ns = max(0, int(interval_ms)) * 1_000_000
+        self.orientations: dict[str, Quat] = {}
+        self.dirty = False
+        self.counters = {"writes": 0, "write_errors": 0}
+        self._last_write_ns: int | None = None
+
+    def load(self) -> dict[str, Quat]:
+        """Read the file; never raises.  Returns (and keeps) the orientations found."""
+        try:
+            data = self.path.read_bytes()
+        except FileNotFoundError:
+            log.info("state file %s: none yet, starting at identity", self.path)
+            return {}
+        except OSError as exc:
+            log.warning("state file %s: cannot read (%s); ignored", self.path, exc)
+            return {}
+        try:
+            found = decode_state(data, origin=str(self.path))
+        except ValueError as exc:
+            log.warning("state file %s: corrupt (%s); ignored", self.path, exc)
+            return {}
+        self.orientations.update(found)
+        return dict(found)
+
+    def update(self, device: str, q: Quat) -> None:
+        if self.orientations.get(device) != q:
+            self.orientations[device] = tuple(q)  # type: ignore[assignment]
+            self.dirty = True
+
+    def due(self, now_ns: int) -> bool:
+        """True when there is a change and the last write is at least interval_ms old."""
+        if not self.dirty:
+            return False
+        return self._last_write_ns is None or now_ns - self._last_write_ns >= self.interval_ns
+
+    def snapshot(self) -> bytes:
+        """The bytes to write now; clears ``dirty`` (a later update sets it again)."""
+        self.dirty = False
+        return encode_state(self.orientations)
+
+    def write(self, data: bytes) -> bool:
+        """Write ``data`` atomically.  Never raises: an OSError is logged and counted."""
+        try:
+            write_atomic(self.path, data)
+        except OSError as exc:
+            self.counters["write_errors"] += 1
+            log.warning("state file %s: cannot write (%s)", self.path, exc)
+            self.dirty = True  # try again at the next interval
+            return False
+        self.counters["writes"] += 1
+        return True
+
+    def written(self, now_ns: int) -> None:
+        self._last_write_ns = now_ns
+
+    def flush(self, now_ns: int) -> bool:
+        """Write now if anything changed (shutdown).  Returns True when written or nothing to do."""
+        if not self.dirty:
+            return True
+        ok = self.write(self.snapshot())
+        self.written(now_ns)
+        return ok
