@@ -68,11 +68,12 @@ async def record(url: str, out: TextIO, err: TextIO, *, count: int | None = None
                 if event.reason != last_reason:
                     print(f"arcball-hid: {url}: {event.reason}; waiting for the device (Ctrl-C to stop)", file=err)
                     last_reason = event.reason
-            elif isinstance(event, RawReport) and writer is not None:
-                writer.write(RawReport(event.t_us, event.data, 0))
-                written += 1
-                if count is not None and written >= count:
-                    return
+            elif isinstance(event, list) and writer is not None:
+                for raw in event:
+                    writer.write(RawReport(raw.t_us, raw.data, 0))
+                    written += 1
+                    if count is not None and written >= count:
+                        return
 
     try:
         # --duration elapsing is the normal end of a timed recording, not an error.

@@ -5,10 +5,11 @@ The flow of one read::
     source read  ->  [RawReport, ...]  ->  PointerDecoder  ->  Pipeline  ->  [Orientation, ...]  ->  publish()
 
 ``publish`` is what the daemon hands in (the socket server, the outputs and
-the state file behind it); the runner knows none of them.  The reports of one
-read go through as one batch, inside the source's read callback when the
-source can push (``Source.deliver_to``), else as ``source.events()`` yields
-them.
+the state file behind it); the runner knows none of them.  The list a source
+gives for one read goes on unchanged, whichever way it comes: pushed from the
+source's read callback when the source can push (``Source.deliver_to``), else
+yielded by ``source.events()``.  Both reach ``_push``, so a read of N reports
+is one ``publish`` either way.
 """
 
 from __future__ import annotations
@@ -111,8 +112,8 @@ class DeviceRunner:
                 return
             try:
                 async for event in self.source.events():
-                    if isinstance(event, RawReport):
-                        self._on_reports([event])
+                    if isinstance(event, list):
+                        self._push(event)  # one read's reports, as pushed ones go: one batch, one publish
                     elif isinstance(event, Connected):
                         self._on_connected(event)
                     elif isinstance(event, Disconnected):
@@ -168,7 +169,8 @@ class DeviceRunner:
             log.warning("device=%s disconnected reason=%r", self.name, event.reason)
 
     def _push(self, raws: list[RawReport]) -> None:
-        """The source's push sink: runs in its read callback, so nothing may escape from here."""
+        """Every read's reports, pushed (in the source's read callback, so nothing may escape
+        from here) or yielded by ``events()``: one failing read is skipped, the device stays."""
         try:
             self._on_reports(raws)
         except Exception:  # a bug in a stage: log it, skip these reports, keep the device

@@ -10,6 +10,11 @@ Rules of this module (as pyserial's ``SerialBase``):
   ``_disconnect``.  ``_read`` raises ``SourceGone`` when the device vanished.
 * ``events()`` owns the policy shared by every backend: connect, read, and when the
   device goes, report it, wait, and reconnect, forever, until ``close()``.
+* What one read gave travels as one list, whichever way it goes: ``events()``
+  yields each ``_read``'s reports as one ``list[RawReport]``, and a backend that
+  pushes (``deliver_to``) hands its sink one list per read too.  A consumer
+  never sees a read cut into single reports, so a read of N reports costs the
+  stages after it one call (and a subscriber one socket write), not N.
 * Counters are plain ints in ``self.counters``; the daemon's status shows them.
 """
 
@@ -41,7 +46,8 @@ class Disconnected:
     reason: str
 
 
-SourceEvent = Connected | Disconnected | RawReport
+# ``list[RawReport]``: the reports of one read, in the order the device sent them, never empty.
+SourceEvent = Connected | Disconnected | list[RawReport]
 
 
 def split_url(url: str) -> tuple[str, str, dict[str, str]]:
@@ -104,7 +110,7 @@ class Source(abc.ABC):
 
     # -- shared policy ----------------------------------------------------------
     async def events(self) -> AsyncIterator[SourceEvent]:
-        """Connected, then RawReports, then Disconnected on loss, reconnecting until close()."""
+        """Connected, then one list of RawReports per read, then Disconnected on loss, reconnecting until close()."""
         while not self._closed:
             try:
                 self.info = await self._connect()
@@ -117,9 +123,10 @@ class Source(abc.ABC):
             yield Connected(self.info)
             try:
                 while not self._closed:
-                    for report in await self._read():
-                        self.counters["reports"] += 1
-                        yield report
+                    reports = await self._read()
+                    if reports:
+                        self.counters["reports"] += len(reports)
+                        yield reports
             except SourceGone as exc:
                 reason = str(exc) or "device gone"
             else:
@@ -132,11 +139,13 @@ class Source(abc.ABC):
                 await asyncio.sleep(self.RECONNECT_DELAY_S)
 
     def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> bool:
-        """Optional fast path: push this connection's reports to ``sink`` instead of yielding them.
+        """Optional: push this connection's reports to ``sink``, one list per read, instead of yielding them.
 
+        For backends whose reads happen in an event-loop callback (serial, hidraw):
+        the reports reach ``sink`` inside that callback, without a task switch.
         Call after ``events()`` yielded ``Connected``; ``events()`` then yields only
         ``Disconnected`` (which ends push delivery).  Returns False when the backend
-        does not push (this default): keep taking reports from ``events()``.
+        does not push (this default): its lists keep coming from ``events()``.
         """
         return False
 

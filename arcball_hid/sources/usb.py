@@ -8,9 +8,15 @@ the report descriptor with GET_DESCRIPTOR (HID class, type 0x22), and find
 its interrupt IN endpoint.  On disconnect: release the interface and
 reattach the kernel driver, so the device works as before.
 
-Reads are blocking libusb calls with a 100 ms timeout, run in a worker
-thread so the event loop stays free; a timeout is "nothing yet", a USB error
-(unplugged: ENODEV, EIO, EPIPE) raises SourceGone and ``events()`` reconnects.
+Reads are blocking libusb calls, so one reader thread per connection makes
+them, one interrupt transfer (one report) after the other, each with a 100 ms
+timeout so the thread sees a disconnect in time; a timeout is "nothing yet".
+Each report is stamped as its transfer completes and queued; ``_read`` hands
+over everything queued since the last one as one list, so when the event loop
+is busy a backlog goes downstream as one batch, with the times the reports
+came.  A USB error (unplugged: ENODEV, EIO, EPIPE) ends the thread; ``_read``
+delivers what was queued before it, then raises SourceGone and ``events()``
+reconnects.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
+import threading
 import time
+from collections import deque
 
 from arcball_hid.errors import SourceError
 from arcball_hid.reports import DeviceInfo, RawReport
@@ -31,6 +39,7 @@ HID_REPORT_DESCRIPTOR = 0x22
 HID_CLASS_DESCRIPTOR = 0x21
 GET_DESCRIPTOR = 0x06
 READ_TIMEOUT_MS = 100
+MAX_BATCH = 512  # reports handed over per _read, so one busy device cannot starve the loop
 
 
 def _usb():
@@ -72,6 +81,7 @@ class UsbSource(Source):
         self._interface = None
         self._endpoint = None
         self._detached = False
+        self._reader: _Reader | None = None
 
     def _pick_interface(self, dev):
         interfaces = [i for cfg in dev for i in cfg if i.bInterfaceClass == HID_CLASS]
@@ -125,27 +135,17 @@ class UsbSource(Source):
                           bus=0x03, vendor_id=self.vendor_id, product_id=self.product_id,
                           phys=f"usb-{getattr(dev, 'bus', 0)}-{getattr(dev, 'address', 0)}/input{number}")
 
-    def _read_blocking(self) -> bytes | None:
-        usb = _usb()
-        ep = self._endpoint
-        try:
-            return bytes(ep.read(ep.wMaxPacketSize, timeout=READ_TIMEOUT_MS))
-        except usb.core.USBTimeoutError:
-            return None
-
     async def _read(self) -> list[RawReport]:
-        usb = _usb()
-        loop = asyncio.get_running_loop()
-        while True:
-            try:
-                data = await loop.run_in_executor(None, self._read_blocking)
-            except usb.core.USBError as exc:
-                raise SourceGone(f"{self.url!r}: read failed ({exc})") from None
-            if data:
-                return [RawReport(time.monotonic_ns() // 1000, data)]
+        if self._reader is None:
+            self._reader = _Reader(self._endpoint, asyncio.get_running_loop())
+        return await self._reader.read(self.url)
 
     async def _disconnect(self) -> None:
         usb = _usb()
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            # The thread must be out of its transfer before the interface is released.
+            await asyncio.get_running_loop().run_in_executor(None, reader.stop)
         dev, number = self._dev, self._interface
         self._dev = self._interface = self._endpoint = None
         if dev is None:
@@ -157,6 +157,62 @@ class UsbSource(Source):
             with contextlib.suppress(Exception):
                 step()
         self._detached = False
+
+
+class _Reader:
+    """The reader thread of one connection: transfers in, stamped reports queued for ``read``."""
+
+    def __init__(self, endpoint, loop: asyncio.AbstractEventLoop) -> None:
+        self._endpoint = endpoint
+        self._loop = loop
+        self._queue: deque[RawReport] = deque()
+        self._ready = asyncio.Event()
+        self._stop = threading.Event()
+        self.ended: str | None = None  # why the thread ended: the USB error, or "closed"
+        self._thread = threading.Thread(target=self._pump, name="usb-reader", daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        usb = _usb()
+        ep = self._endpoint
+        ended = "closed"
+        while not self._stop.is_set():
+            try:
+                data = bytes(ep.read(ep.wMaxPacketSize, timeout=READ_TIMEOUT_MS))
+            except usb.core.USBTimeoutError:
+                continue
+            except usb.core.USBError as exc:
+                ended = f"read failed ({exc})"
+                break
+            if data:
+                self._queue.append(RawReport(time.monotonic_ns() // 1000, data))
+                self._wake()
+        self.ended = ended
+        self._wake()
+
+    def _wake(self) -> None:
+        with contextlib.suppress(RuntimeError):  # the loop closed while the thread finished
+            self._loop.call_soon_threadsafe(self._ready.set)
+
+    async def read(self, url: str) -> list[RawReport]:
+        """Everything queued (at most MAX_BATCH), waiting until there is something.  Raises
+        SourceGone once the thread has ended and every report it queued is delivered."""
+        queue = self._queue
+        while True:
+            ended = self.ended  # before looking at the queue: the thread queues nothing after it
+            if queue:
+                return [queue.popleft() for _ in range(min(len(queue), MAX_BATCH))]
+            if ended is not None:
+                raise SourceGone(f"{url!r}: {ended}")
+            # _ready is set on this loop (call_soon_threadsafe), never between the checks
+            # above and the clear: whatever the thread does meanwhile wakes the wait below.
+            self._ready.clear()
+            await self._ready.wait()
+
+    def stop(self) -> None:
+        """Blocking: ask the thread to end and wait for it (within one read timeout)."""
+        self._stop.set()
+        self._thread.join()
 
 
 def _string(usb, dev, index: int) -> str:

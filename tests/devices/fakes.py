@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import errno
+import time
 from collections import namedtuple
 from dataclasses import dataclass, field
 
@@ -111,12 +112,19 @@ class FakeEndpoint:
     owner: "FakeUsbDevice | None" = None
 
     def read(self, size: int, timeout: int = 0) -> bytes:
+        """One interrupt transfer: the next queued report, waiting up to ``timeout`` ms as libusb does
+        (the backend calls it from its reader thread)."""
         dev = self.owner
-        if not dev.present:
-            raise usb.core.USBError("No such device", errno=errno.ENODEV)
-        if dev.queue:
-            return dev.queue.pop(0)[:size]
-        raise usb.core.USBTimeoutError("Operation timed out", errno=errno.ETIMEDOUT)
+        dev.reads += 1
+        deadline = time.monotonic() + timeout / 1000
+        while True:
+            if not dev.present:
+                raise usb.core.USBError("No such device", errno=errno.ENODEV)
+            if dev.queue:
+                return dev.queue.pop(0)[:size]
+            if time.monotonic() >= deadline:
+                raise usb.core.USBTimeoutError("Operation timed out", errno=errno.ETIMEDOUT)
+            time.sleep(0.001)
 
 
 @dataclass
@@ -145,6 +153,7 @@ class FakeUsbDevice:
         self.calls: list[tuple] = []
         self.present = True
         self.queue: list[bytes] = []
+        self.reads = 0  # transfers started (the reader thread starts the next one once a report is queued)
         for i in interfaces:
             for e in i.endpoints:
                 e.owner = self
@@ -217,8 +226,18 @@ class FakeEvdevNode:
         self.grabbed = False
         self.grabs = 0
 
-    def push(self, *events: tuple[int, int, int]) -> None:
-        self.batches.append([evdev.InputEvent(0, 0, t, c, v) for t, c, v in events])
+    def push(self, *events: tuple[int, int, int], t_us: int = 0) -> None:
+        """Queue one read's events, stamped ``t_us`` (the kernel stamps a frame's events alike)."""
+        sec, usec = divmod(t_us, 1_000_000)
+        self.batches.append([evdev.InputEvent(sec, usec, t, c, v) for t, c, v in events])
+
+    def push_frames(self, *frames: tuple[int, list[tuple[int, int, int]]]) -> None:
+        """Queue one read of several frames: ``(t_us, events)`` each, SYN_REPORT added after each."""
+        batch = []
+        for t_us, events in frames:
+            sec, usec = divmod(t_us, 1_000_000)
+            batch += [evdev.InputEvent(sec, usec, t, c, v) for t, c, v in (*events, (0, 0, 0))]
+        self.batches.append(batch)
 
 
 class FakeInputDevice:
@@ -267,3 +286,9 @@ class FakeInputDevice:
 
     def close(self) -> None:
         self.node.grabbed = False
+
+
+def install_evdev(monkeypatch, nodes: list[FakeEvdevNode]) -> None:
+    FakeInputDevice.nodes = {n.path: n for n in nodes}
+    monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
+    monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))

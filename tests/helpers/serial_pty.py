@@ -25,6 +25,7 @@ class Run:
     events: list = field(default_factory=list)
     counters: dict = field(default_factory=dict)
     ticks_while_stalled: int = 0
+    reads: int = 0  # lists of reports events() yielded
     finished: bool = False  # the stop condition held (False: it timed out)
 
     @property
@@ -52,7 +53,11 @@ async def collect(source: Source, finished: Callable[[Run], bool], *, timeout: f
 
     async def consume() -> None:
         async for event in source.events():
-            run.events.append(event)
+            if isinstance(event, list):  # one read's reports
+                run.reads += 1
+                run.events.extend(event)
+            else:
+                run.events.append(event)
 
     async def tick() -> None:
         while True:

@@ -170,7 +170,7 @@ def test_close_from_another_task_ends_the_event_stream(tmp_path):
 
         async def consume():
             async for event in source.events():
-                events.append(event)
+                events.extend(event) if isinstance(event, list) else events.append(event)
 
         task = asyncio.create_task(consume())
         while not runner.done.is_set() or len([e for e in events if isinstance(e, RawReport)]) < 12:

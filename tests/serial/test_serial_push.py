@@ -27,7 +27,7 @@ from firmware_sim.pty import PtyRunner
 class PushRun:
     def __init__(self) -> None:
         self.reports: list[RawReport] = []
-        self.events: list = []  # what events() yielded (must hold no RawReport after deliver_to)
+        self.events: list = []  # what events() yielded (must hold no list of reports after deliver_to)
         self.batches = 0
         self.counters: dict = {}
         self.finished = False  # the stop condition held (False: it timed out)
@@ -48,8 +48,8 @@ async def read_pushed(source, finished, timeout: float = 15.0) -> PushRun:
     async def consume() -> None:
         async for event in source.events():
             run.events.append(event)
-            if isinstance(event, RawReport):
-                run.reports.append(event)  # counted with the rest; checked below not to happen
+            if isinstance(event, list):
+                run.reports.extend(event)  # counted with the rest; checked below not to happen
             if isinstance(event, Connected):
                 assert source.deliver_to(run.sink) is True
 
@@ -79,7 +79,7 @@ def test_pushed_reports_and_counters_equal_what_was_sent(name, tmp_path):
         run = asyncio.run(read_pushed(source, lambda r: runner.done.is_set() and len(r.reports) >= len(fw.delivered)))
     finally:
         runner.stop()
-    assert not [e for e in run.events if isinstance(e, RawReport)], "events() yielded reports while pushing"
+    assert not [e for e in run.events if isinstance(e, list)], "events() yielded reports while pushing"
     assert_exact(fw, run)
     assert run.counters["reports"] == len(fw.delivered)
     assert run.batches < len(fw.delivered), "not a single read carried two reports: nothing was batched"
@@ -94,7 +94,7 @@ def test_sim_source_pushes_and_keeps_its_counters():
     source = SimSource("sim?gesture=random_walk&rate=2000&drop=0.1&fault_seed=3&realtime=0")
     run = asyncio.run(read_pushed(source, lambda r: len(r.reports) >= 600, timeout=10))
     assert len(run.reports) >= 600 and run.batches < len(run.reports)
-    assert not [e for e in run.events if isinstance(e, RawReport)]
+    assert not [e for e in run.events if isinstance(e, list)]
     c = source.counters
     # The sim's own counters follow the pushed stream: reports, and the serial source's framing counters.
     assert c["reports"] == len(run.reports) == c["frames_ok"] - c["hellos"]

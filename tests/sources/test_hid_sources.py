@@ -22,8 +22,8 @@ import hid
 import pytest
 from devices import DATA, load_hex
 from devices.fakes import (
-    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInputDevice, FakeInterface, FakeUsbDevice, HidWorld,
-    hid_class_descriptor, install_usb,
+    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInterface, FakeUsbDevice, HidWorld, hid_class_descriptor,
+    install_evdev, install_usb,
 )
 
 from arcball_hid.errors import SourceError
@@ -45,12 +45,24 @@ def fast_reconnect(monkeypatch):
     monkeypatch.setattr(Source, "RECONNECT_DELAY_S", 0.01)
 
 
+def one_by_one(event) -> list:
+    """events() yields one list per read: its reports one by one, for tests about their content."""
+    return event if isinstance(event, list) else [event]
+
+
 async def run_script(source, script):
-    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop."""
+    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop.
+    ``seen`` holds the reports one by one (``reads`` the lists events() yielded)."""
     seen = []
+    reads = []
     async for event in source.events():
-        seen.append(event)
-        if script(event, seen) or len(seen) > 500:
+        if isinstance(event, list):
+            reads.append(event)
+        stop = False
+        for item in one_by_one(event):
+            seen.append(item)
+            stop = stop or script(item, seen)
+        if stop or len(seen) > 500:
             break
     await source.close()
     return seen
@@ -173,22 +185,26 @@ def test_hidraw_reads_the_node_itself_without_polling_and_reconnects(monkeypatch
         loop = asyncio.get_running_loop()
         source = open_source("hidraw:/dev/hidraw7")
         seen, idle = [], {}
-        async for event in source.events():
-            seen.append(event)
-            connects = sum(isinstance(e, Connected) for e in seen)
-            got = [e for e in seen if isinstance(e, RawReport)]
-            if isinstance(event, Connected) and connects == 1:
-                for r in reports:
-                    nodes.send("/dev/hidraw7", r)
-            elif isinstance(event, RawReport) and len(got) == len(reports):
-                # Everything read: now idle for 0.3 s, then unplug.
-                idle["start"] = len(drains)
-                loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
-            elif isinstance(event, Disconnected):
-                nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
-            elif isinstance(event, Connected) and connects == 2:
-                nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
-            elif isinstance(event, RawReport) and connects == 2:
+        done = False
+        async for batch in source.events():
+            for event in one_by_one(batch):
+                seen.append(event)
+                connects = sum(isinstance(e, Connected) for e in seen)
+                got = [e for e in seen if isinstance(e, RawReport)]
+                if isinstance(event, Connected) and connects == 1:
+                    for r in reports:
+                        nodes.send("/dev/hidraw7", r)
+                elif isinstance(event, RawReport) and len(got) == len(reports):
+                    # Everything read: now idle for 0.3 s, then unplug.
+                    idle["start"] = len(drains)
+                    loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
+                elif isinstance(event, Disconnected):
+                    nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
+                elif isinstance(event, Connected) and connects == 2:
+                    nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
+                elif isinstance(event, RawReport) and connects == 2:
+                    done = True
+            if done:
                 break
         await source.close()
         return seen, idle
@@ -415,12 +431,6 @@ def evdev_mouse() -> FakeEvdevNode:
     return FakeEvdevNode("/dev/input/event5", "Kensington SlimBlade Trackball", caps)
 
 
-def install_evdev(monkeypatch, nodes):
-    FakeInputDevice.nodes = {n.path: n for n in nodes}
-    monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
-    monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))
-
-
 def test_evdev_source_grabs_synthesizes_hid_and_packs_frames(monkeypatch):
     node = evdev_mouse()
     node.keys_down = {0x111}  # right button already held when we connect
@@ -511,3 +521,4 @@ def test_usb_without_a_libusb_backend_says_what_to_install(monkeypatch):
     source = open_source("usb:047d:1002")
     with pytest.raises(SourceError, match="libusb-1.0"):
         asyncio.run(source._connect())
+

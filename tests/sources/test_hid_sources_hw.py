@@ -26,7 +26,7 @@ async def first_events(url: str, seconds: float) -> list:
 
     async def consume():
         async for event in source.events():
-            seen.append(event)
+            seen.extend(event) if isinstance(event, list) else seen.append(event)
 
     with contextlib.suppress(TimeoutError):  # the time is up: what came so far is the result
         await asyncio.wait_for(consume(), timeout=seconds)

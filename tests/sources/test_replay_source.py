@@ -21,7 +21,7 @@ async def collect(url: str, limit: int = 10_000) -> list:
     source = open_source(url)
     out = []
     async for event in source.events():
-        out.append(event)
+        out.extend(event) if isinstance(event, list) else out.append(event)  # a list: one read's reports
         if len(out) >= limit:
             break
     await source.close()
