@@ -18,6 +18,15 @@ from BTN_LEFT..BTN_TASK, or BTN_TOUCH/BTN_STYLUS/BTN_STYLUS2 as 1-3 on tablets,
 9-16 from BTN_0..BTN_7), then one signed 32-bit little-endian value per axis,
 in the order of ``REL_AXES`` then ``ABS_AXES``.
 
+Time: each report carries its frame's kernel time (the SYN_REPORT event's
+``sec``/``usec``), not the time the read was processed: frames read together
+were made apart, and the filters downstream go by that spacing.  On connect
+the node's clock is set to CLOCK_MONOTONIC with the EVIOCSCLOCKID ioctl, as
+libinput does, so these times are in the same base as every other HID
+source's (the kernel's default is CLOCK_REALTIME, which jumps with the wall
+clock).  A kernel that refuses the ioctl (before Linux 3.4) gets its frames
+stamped at the read instead, and ``counters["read_stamped"]`` says so.
+
 SYN_DROPPED (the kernel's buffer overflowed): events since the last
 SYN_REPORT and up to the next are discarded (motion in them is lost), button
 and absolute state are re-read from the device and sent in a report with no
@@ -28,6 +37,7 @@ raises SourceGone; ``events()`` reopens the node when it comes back.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import struct
 import time
@@ -46,6 +56,8 @@ REL_WHEEL_HI_RES, REL_HWHEEL_HI_RES = 11, 12
 ABS_X, ABS_Y, ABS_Z, ABS_RX, ABS_RY, ABS_RZ, ABS_WHEEL = 0, 1, 2, 3, 4, 5, 8
 BTN_0, BTN_LEFT, BTN_TOUCH, BTN_STYLUS, BTN_STYLUS2 = 0x100, 0x110, 0x14A, 0x14B, 0x14C
 HI_RES_PER_DETENT = 120  # the kernel's unit for REL_*_HI_RES
+# linux/input.h: #define EVIOCSCLOCKID _IOW('E', 0xa0, int): direction write, 4-byte argument.
+EVIOCSCLOCKID = (1 << 30) | (4 << 16) | (ord("E") << 8) | 0xA0
 
 # (evdev code, HID usage) in report order; wheels get their hi-res code when the device has it.
 REL_AXES = ((REL_X, hut.GD_X), (REL_Y, hut.GD_Y), (REL_WHEEL, hut.GD_WHEEL), (REL_HWHEEL, hut.AC_PAN),
@@ -124,6 +136,15 @@ def synthesize(rel: list[int], absinfo: dict[int, tuple[int, int]], keys: list[i
     return d, axes, buttons
 
 
+def set_monotonic_clock(fd: int) -> bool:
+    """Have the kernel stamp this node's events with CLOCK_MONOTONIC; False when it refuses."""
+    try:
+        fcntl.ioctl(fd, EVIOCSCLOCKID, struct.pack("i", time.CLOCK_MONOTONIC))
+    except OSError:
+        return False
+    return True
+
+
 def _evdev():
     try:
         import evdev
@@ -147,7 +168,9 @@ class EvdevSource(Source):
         super().__init__(url)
         self.grab = self.options.get("grab", True)
         self._dev = None
+        self._event_time = True
         self.counters["dropped"] = 0
+        self.counters["read_stamped"] = 0
 
     async def _connect(self) -> DeviceInfo:
         evdev = _evdev()
@@ -157,6 +180,10 @@ class EvdevSource(Source):
         except OSError as exc:
             raise node_open_error(self.url, node, exc) from None
         try:
+            # First: the kernel flushes the node's queue when its clock changes (with a
+            # SYN_DROPPED when there was something in it), so nothing read is lost to it.
+            self._event_time = set_monotonic_clock(dev.fd)
+            self.counters["read_stamped"] = int(not self._event_time)
             caps = dev.capabilities(absinfo=True)
             rel = list(caps.get(EV_REL, []))
             absinfo = {code: (info.min, info.max) for code, info in caps.get(EV_ABS, [])}
@@ -211,7 +238,8 @@ class EvdevSource(Source):
                         if self._dropping:
                             self._dropping = False
                             self._resync()  # this frame then carries the re-read state and no motion
-                        out.append(RawReport(time.monotonic_ns() // 1000, self._pack()))
+                        t_us = ev.sec * 1_000_000 + ev.usec if self._event_time else time.monotonic_ns() // 1000
+                        out.append(RawReport(t_us, self._pack()))
                         for code in self._rel:
                             self._rel[code] = 0
                 elif self._dropping:

@@ -225,6 +225,8 @@ class FakeEvdevNode:
         self.readable = True
         self.grabbed = False
         self.grabs = 0
+        self.ioctls: list[tuple[int, bytes]] = []  # (request, argument) of each ioctl our code made on it
+        self.clock_ioctl = True  # False: a kernel without EVIOCSCLOCKID (before 3.4) refuses it
 
     def push(self, *events: tuple[int, int, int], t_us: int = 0) -> None:
         """Queue one read's events, stamped ``t_us`` (the kernel stamps a frame's events alike)."""
@@ -244,6 +246,8 @@ class FakeInputDevice:
     """Stands in for ``evdev.InputDevice(path)``."""
 
     nodes: dict[str, FakeEvdevNode] = {}
+    fds: dict[int, FakeEvdevNode] = {}
+    opened = 0
 
     def __init__(self, path: str) -> None:
         node = self.nodes.get(path)
@@ -252,6 +256,9 @@ class FakeInputDevice:
         if not node.readable:
             raise PermissionError(13, "Permission denied", path)
         self.node, self.path = node, path
+        FakeInputDevice.opened += 1
+        self.fd = FAKE_FD_BASE + FakeInputDevice.opened  # what python-evdev's os.open gave; see fake_ioctl
+        FakeInputDevice.fds[self.fd] = node
         self.name, self.phys, self.uniq = node.name, "usb-0000:00:14.0-1/input0", ""
         self.info = DeviceInfoTuple(3, node.vendor, node.product, 0x111)
 
@@ -288,7 +295,34 @@ class FakeInputDevice:
         self.node.grabbed = False
 
 
+FAKE_FD_BASE = 1 << 20  # above any descriptor this process has open
+
+
+def fake_ioctl(real_ioctl):
+    """``fcntl.ioctl`` for the evdev backend: on a fake node's descriptor it records the call
+    (python-evdev wraps no EVIOCSCLOCKID, so the backend issues that one itself), anything
+    else goes to the real call."""
+
+    def ioctl(fd, request, arg=0, *rest):
+        node = FakeInputDevice.fds.get(fd)
+        if node is None:
+            return real_ioctl(fd, request, arg, *rest)
+        node.ioctls.append((request, bytes(arg) if isinstance(arg, (bytes, bytearray)) else arg))
+        if not node.clock_ioctl:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return arg
+
+    return ioctl
+
+
 def install_evdev(monkeypatch, nodes: list[FakeEvdevNode]) -> None:
+    import fcntl
+    import types
+
+    from arcball_hid.sources import evdev as evdev_source
+
     FakeInputDevice.nodes = {n.path: n for n in nodes}
     monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
     monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))
+    # Only the backend's own view of fcntl: the rest of the process keeps the real module.
+    monkeypatch.setattr(evdev_source, "fcntl", types.SimpleNamespace(ioctl=fake_ioctl(fcntl.ioctl)))

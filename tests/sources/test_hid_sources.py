@@ -522,3 +522,47 @@ def test_usb_without_a_libusb_backend_says_what_to_install(monkeypatch):
     with pytest.raises(SourceError, match="libusb-1.0"):
         asyncio.run(source._connect())
 
+
+def test_evdev_frames_carry_the_kernels_event_time_on_the_monotonic_clock(monkeypatch):
+    """Three frames made 4 ms apart but read together (one read, as after a busy loop):
+    each report carries its SYN_REPORT's sec/usec, so the filters see the 4 ms steps,
+    not the microseconds between packing them; on connect the node's clock was set to
+    CLOCK_MONOTONIC (linux/input.h: EVIOCSCLOCKID = _IOW('E', 0xa0, int)), as libinput does."""
+    import struct
+
+    node = evdev_mouse()
+    base = 5_123_456_789  # microseconds on the monotonic clock: 5123.456789 s
+    node.push_frames((base, [(2, 0, 1)]), (base + 4000, [(2, 0, 2)]), (base + 8000, [(2, 0, 3)]))
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    reads = []
+
+    async def body():
+        async for event in source.events():
+            if isinstance(event, list):
+                reads.append(event)
+                break
+        await source.close()
+
+    asyncio.run(asyncio.wait_for(body(), 10))
+    ev_ioc_w, ev_ioc_size, clock_monotonic = 1, 4, 1  # _IOC_WRITE, sizeof(int), CLOCK_MONOTONIC
+    request = ev_ioc_w << 30 | ev_ioc_size << 16 | ord("E") << 8 | 0xA0
+    assert node.ioctls == [(request, struct.pack("i", clock_monotonic))]
+    assert len(reads) == 1 and [r.t_us for r in reads[0]] == [base, base + 4000, base + 8000]
+    assert source.counters["read_stamped"] == 0
+
+
+def test_evdev_without_the_clock_ioctl_stamps_at_the_read_and_says_so(monkeypatch):
+    """A kernel that refuses EVIOCSCLOCKID stamps events with CLOCK_REALTIME, a time base
+    no other source uses: the source stamps such frames with the host's monotonic clock
+    at the read instead, and counts that in ``read_stamped``."""
+    node = evdev_mouse()
+    node.clock_ioctl = False
+    node.push_frames((1_700_000_000_000_000, [(2, 0, 1)]))  # a wall-clock stamp: not used
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    lo = time.monotonic_ns() // 1000
+    seen = asyncio.run(run_script(source, lambda e, s: isinstance(e, RawReport)))
+    hi = time.monotonic_ns() // 1000
+    assert lo <= seen[-1].t_us <= hi
+    assert source.counters["read_stamped"] == 1
