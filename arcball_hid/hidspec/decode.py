@@ -56,12 +56,18 @@ NAMED_AXES = ("dx", "dy", "wheel", "hwheel", "x", "y")
 DIAL_USAGES = frozenset({hut.GD_Z, hut.GD_RX, hut.GD_RY, hut.GD_RZ, hut.GD_SLIDER, hut.GD_DIAL})
 MAX_FIELD_BITS = 32  # the kernel's hid_field_extract limit too
 
-# PointerReport is frozen and slotted; its generated __init__ costs about 1.2 us,
-# more than the whole decode budget.  Setting the slots directly is what that
-# __init__ does, at half the cost.  If PointerReport ever gains a field we do not
-# know, fall back to the constructor rather than leave a slot unset.
-_REPORT_SLOTS = ("t_us", "device", "buttons", "dx", "dy", "wheel", "hwheel", "x", "y", "dials")
-_FAST_REPORTS = tuple(PointerReport.__slots__) == _REPORT_SLOTS
+# PointerReport is frozen and slotted; its generated __init__ (keyword handling,
+# object.__setattr__ per field) costs more than the whole decode.  Setting the
+# slots directly is what that __init__ does, for less.  The decoder fills
+# _DECODED; every other field is set to its dataclass default, so a field added
+# to PointerReport with a default keeps the fast path.  Only a field without a
+# default (which the decoder would have to learn about) falls back to the
+# constructor; tests/hidspec/test_hidspec_decode.py checks that it does not.
+_DECODED = ("t_us", "device", "buttons", "dx", "dy", "wheel", "hwheel", "x", "y", "dials")
+_DEFAULTS = {f.name: f.default for f in dataclasses.fields(PointerReport)
+             if f.name not in _DECODED and f.default is not dataclasses.MISSING}
+_REPORT_SLOTS = tuple(PointerReport.__slots__)
+_FAST_REPORTS = set(_REPORT_SLOTS) == set(_DECODED) | set(_DEFAULTS) and len(_REPORT_SLOTS) == len(_DECODED) + len(_DEFAULTS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -266,6 +272,7 @@ class PointerDecoder:
         if _FAST_REPORTS:
             for slot in _REPORT_SLOTS:
                 namespace_base[f"s_{slot}"] = PointerReport.__dict__[slot].__set__
+            namespace_base.update({f"D_{name}": value for name, value in _DEFAULTS.items()})
         for rid, controls in self.controls.items():
             if not controls:
                 continue
@@ -332,8 +339,9 @@ class PointerDecoder:
         dials = "(" + "".join(f"{expr(d)}, " for d in self._dials) + ")"
         args = ["t_us", "device", "buttons"] + [values[n] for n in NAMED_AXES] + [dials]
         if _FAST_REPORTS:
+            given = dict(zip(_DECODED, args))
             lines.append("    r = new(PR)")
-            lines.extend(f"    s_{slot}(r, {arg})" for slot, arg in zip(_REPORT_SLOTS, args))
+            lines.extend(f"    s_{slot}(r, {given.get(slot, f'D_{slot}')})" for slot in _REPORT_SLOTS)
             lines.append("    return r")
         else:
             lines.append(f"    return PR({', '.join(args)})")

@@ -222,3 +222,27 @@ def test_absolute_axes_with_an_empty_logical_range_are_refused_by_name():
     with_motion = empty_range[:-1] + bytes([0x09, 0x30, 0x15, 0x81, 0x25, 0x7f, 0x95, 0x01, 0x81, 0x06, 0xc0])
     decoder = PointerDecoder(with_motion)  # a relative X beside them is still usable
     assert "dx" in decoder.axes and "x" not in decoder.axes and decoder.ignored
+
+
+@pytest.mark.parametrize("name", sorted(DESCRIPTORS))
+def test_the_generated_code_takes_the_fast_path_and_equals_the_constructor(name, monkeypatch):
+    """The decoder builds PointerReports by setting their slots (``new(PR)``), not through
+    the dataclass constructor, on every descriptor: a field added to PointerReport must
+    not turn this off unnoticed.  Against a decoder made to use the constructor, the
+    reports are equal field for field, the ones the decoder does not fill
+    (``lost_before``, ``late``) included."""
+    from arcball_hid.hidspec import decode as decode_module
+
+    assert decode_module._FAST_REPORTS, "PointerReport has a field the decoder can neither fill nor default"
+    fast = PointerDecoder(DESCRIPTORS[name])
+    for rid in fast._plans:
+        source = fast.source(rid)
+        assert "r = new(PR)" in source and "PR(" not in source, source
+    monkeypatch.setattr(decode_module, "_FAST_REPORTS", False)
+    plain = PointerDecoder(DESCRIPTORS[name])
+    assert all("return PR(" in plain.source(rid) for rid in plain._plans)
+    for data in random_reports(fast, random.Random(name), 50):
+        got, want = fast.decode(RawReport(7, data, 2)), plain.decode(RawReport(7, data, 2))
+        assert got == want
+        if got is not None:
+            assert (got.lost_before, got.late) == (0, False)
