@@ -69,8 +69,9 @@ INTERNAL = "internal"
 FORBIDDEN = "forbidden"  # a command that changes state, from a peer the endpoint lets read only
 
 
-def _reject_constant(name: str) -> float:
-    # json.loads accepts NaN/Infinity by default; the protocol does not.
+def reject_constant(name: str) -> float:
+    """``json.loads(..., parse_constant=reject_constant)``: refuse NaN/Infinity/-Infinity, which
+    json.loads accepts by default and JSON (RFC 8259) does not; the state file uses it too."""
     raise ValueError(f"{name} is not valid JSON")
 
 
@@ -83,7 +84,7 @@ _FIELD_ERRORS = (ValueError, OverflowError, TypeError)
 
 
 def _loads(line: bytes) -> Any:
-    return json.loads(line.decode("utf-8"), parse_constant=_reject_constant)
+    return json.loads(line.decode("utf-8"), parse_constant=reject_constant)
 
 
 def encode(obj: dict[str, Any]) -> bytes:

@@ -40,7 +40,8 @@ sys.path.insert(0, str(ROOT))
 from bench._timing import best_of  # noqa: E402
 
 from arcball_hid.arcball import Arcball  # noqa: E402
-from arcball_hid.commands.replay import CHUNK, device_settings, q_lines, replay  # noqa: E402
+from arcball_hid.commands.jsonlines import q_lines  # noqa: E402
+from arcball_hid.commands.replay import CHUNK, device_settings, replay  # noqa: E402
 from arcball_hid.config import load_config  # noqa: E402
 from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
 from arcball_hid.hidspec.recording import Recording, RecordingWriter  # noqa: E402

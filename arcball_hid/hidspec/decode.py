@@ -41,7 +41,6 @@ tests check them against ``fields.extract`` and against hid-tools.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -537,12 +536,3 @@ def buttons_from_mask(mask: int) -> tuple[int, ...]:
     """Bit n-1 set -> button n pressed (the ``"buttons"`` column of ``decode_batch``)."""
     return _button_tuple(int(mask))
 
-
-def decode_all(decoder: PointerDecoder, reports: Iterable[RawReport]) -> list[PointerReport]:
-    """Decode a sequence, dropping the Nones (counted in ``decoder.counters``)."""
-    out = []
-    for raw in reports:
-        report = decoder.decode(raw)
-        if report is not None:
-            out.append(report)
-    return out

@@ -27,7 +27,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from arcball_hid.wire import validate_quaternion
+from arcball_hid.wire import reject_constant, validate_quaternion
 
 log = logging.getLogger("arcball_hid.service.state")
 
@@ -45,7 +45,7 @@ def decode_state(data: bytes, *, origin: str = "state") -> dict[str, Quat]:
     """The file's bytes -> orientations.  Raises ValueError for a file that is not a state file;
     skips (and logs) single bad entries, normalizing every quaternion kept."""
     try:
-        body: Any = json.loads(data.decode("utf-8"), parse_constant=_reject)
+        body: Any = json.loads(data.decode("utf-8"), parse_constant=reject_constant)
     except (UnicodeDecodeError, ValueError) as exc:
         raise ValueError(f"not JSON ({exc})") from None
     if not isinstance(body, dict) or body.get("version") != STATE_VERSION or not isinstance(body.get("devices"), dict):
@@ -59,10 +59,6 @@ def decode_state(data: bytes, *, origin: str = "state") -> dict[str, Quat]:
         except ValueError as exc:
             log.warning("state file %s: device %r ignored: %s", origin, name, exc)
     return result
-
-
-def _reject(name: str) -> float:
-    raise ValueError(f"{name} is not valid JSON")
 
 
 def write_atomic(path: Path, data: bytes) -> None:
