@@ -2,8 +2,10 @@
 
 Each class is one device: its report descriptor as a byte list with a human
 comment on every line, what the decoder should make of it (``AXES``,
-``BUTTONS``), and a hand-packed ``fake_report()`` built with ``struct`` from the
-layout a human reads off the comments.  ``tests/test_hidspec_devices.py``
+``BUTTONS``, and ``RANGES``: the values each axis can carry, its logical range),
+and a hand-packed ``fake_report()`` built with ``struct`` from the layout a human
+reads off the comments; it takes exactly the device's own keys, so a misspelt
+one is a TypeError, not a silent zero.  ``tests/hidspec/test_hidspec_devices.py``
 checks the hand-packed bytes against the descriptor-driven decoder and against
 hid-tools, so a mistake in either shows up as a disagreement.
 
@@ -57,6 +59,7 @@ class BaseDevice:
     AXES: tuple[str, ...] = ()
     BUTTONS = 0
     REPORT_ID = 0
+    RANGES: dict[str, tuple[int, int]] = {}  # axis -> (logical minimum, logical maximum) it reports
 
     @classmethod
     def descriptor(cls) -> bytes:
@@ -100,8 +103,9 @@ class ButtonMouse(BaseDevice):
     ]
     AXES = ("dx", "dy")
     BUTTONS = 3
+    RANGES = {"dx": (-127, 127), "dy": (-127, 127)}
 
-    def fake_report(self, buttons=(), dx=0, dy=0, **_):
+    def fake_report(self, buttons=(), dx=0, dy=0):
         return struct.pack("<Bbb", _mask(buttons), dx, dy)
 
 
@@ -117,8 +121,9 @@ class WheelMouse(ButtonMouse):
         0xc0,              # End Collection
     ]
     AXES = ("dx", "dy", "wheel")
+    RANGES = {**ButtonMouse.RANGES, "wheel": (-127, 127)}
 
-    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0, **_):
+    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0):
         return struct.pack("<Bbbb", _mask(buttons), dx, dy, wheel)
 
 
@@ -135,8 +140,9 @@ class TwoWheelMouse(WheelMouse):
         0xc0,              # End Collection
     ]
     AXES = ("dx", "dy", "wheel", "hwheel")
+    RANGES = {**WheelMouse.RANGES, "hwheel": (-127, 127)}
 
-    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0, hwheel=0, **_):
+    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0, hwheel=0):
         return struct.pack("<Bbbbb", _mask(buttons), dx, dy, wheel, hwheel)
 
 
@@ -208,8 +214,9 @@ class HiResWheelMouse(BaseDevice):
     AXES = ("dx", "dy", "wheel", "hwheel")
     BUTTONS = 5
     MULTIPLIERS = {"wheel": 8, "hwheel": 8}
+    RANGES = {"dx": (-32767, 32767), "dy": (-32767, 32767), "wheel": (-127, 127), "hwheel": (-127, 127)}
 
-    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0, hwheel=0, **_):
+    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0, hwheel=0):
         return struct.pack("<BBhhbb", 1, _mask(buttons), dx, dy, wheel, hwheel)
 
 
@@ -248,8 +255,9 @@ class Trackball16(BaseDevice):
     ]
     AXES = ("dx", "dy")
     BUTTONS = 4
+    RANGES = {"dx": (-2047, 2047), "dy": (-2047, 2047)}
 
-    def fake_report(self, buttons=(), dx=0, dy=0, **_):
+    def fake_report(self, buttons=(), dx=0, dy=0):
         word = _mask(buttons) | (dx & 0xFFF) << 4 | (dy & 0xFFF) << 16
         return struct.pack("<I", word)
 
@@ -293,8 +301,9 @@ class Tablet(BaseDevice):
     ]
     AXES = ("x", "y")
     BUTTONS = 3
+    RANGES = {"x": (0, 32767), "y": (0, 32767)}
 
-    def fake_report(self, buttons=(), x=0, y=0, **_):
+    def fake_report(self, buttons=(), x=0, y=0):
         return struct.pack("<BHH", _mask(buttons), x, y)
 
 
@@ -335,8 +344,9 @@ class EncoderBox(BaseDevice):
     ]
     AXES = ("dial0", "dial1", "dial2", "dial3")
     BUTTONS = 2
+    RANGES = {"dial0": (-127, 127), "dial1": (-127, 127), "dial2": (-127, 127), "dial3": (0, 1023)}
 
-    def fake_report(self, buttons=(), dials=(0, 0, 0, 0), **_):
+    def fake_report(self, buttons=(), dials=(0, 0, 0, 0)):
         tail = (dials[3] & 0x3FF) | _mask(buttons) << 10
         return struct.pack("<bbbH", dials[0], dials[1], dials[2], tail)
 
@@ -375,8 +385,9 @@ class TouchScreen(BaseDevice):
     ]
     AXES = ("x", "y")
     BUTTONS = 1
+    RANGES = {"x": (0, 4095), "y": (0, 4095)}
 
-    def fake_report(self, buttons=(), x=0, y=0, in_range=1, **_):
+    def fake_report(self, buttons=(), x=0, y=0, in_range=1):
         return struct.pack("<BBHH", 3, (1 if 1 in buttons else 0) | in_range << 1, x, y)
 
 
@@ -406,8 +417,9 @@ class PushPopMouse(ButtonMouse):
         0xc0,              # End Collection
     ]
     AXES = ("dx", "dy", "wheel")
+    RANGES = WheelMouse.RANGES
 
-    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0, **_):
+    def fake_report(self, buttons=(), dx=0, dy=0, wheel=0):
         return struct.pack("<Bbbb", _mask(buttons), dx, dy, wheel)
 
 

@@ -44,6 +44,11 @@ class LineClient:
 
     def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         self.reader, self.writer = reader, writer
+        # What the set-up read (tests/service/conftest.py): the hello, a subscribe's ok and the
+        # current states that follow it.
+        self.hello: dict[str, Any] | None = None
+        self.ok: dict[str, Any] | None = None
+        self.current: list[dict[str, Any]] = []
 
     @classmethod
     async def open(cls, path) -> LineClient:

@@ -17,18 +17,25 @@ from arcball_hid.reports import RawReport
 
 
 def sample_values(cls, rng: random.Random) -> dict:
+    """Random keyword arguments for ``cls().fake_report``: buttons, and each axis within its declared range."""
     values = {"buttons": tuple(sorted(rng.sample(range(1, cls.BUTTONS + 1), rng.randint(0, cls.BUTTONS))))}
-    big = cls in (HiResWheelMouse,)
+    dials = []
     for name in cls.AXES:
-        if name in ("x", "y"):
-            values[name] = rng.randint(0, 4095)
-        elif name.startswith("dial"):
-            continue
+        value = rng.randint(*cls.RANGES[name])
+        if name.startswith("dial"):
+            dials.append(value)
         else:
-            values[name] = rng.randint(-30000, 30000) if big and name in ("dx", "dy") else rng.randint(-127, 127)
-    if cls is EncoderBox:
-        values["dials"] = (rng.randint(-127, 127), rng.randint(-127, 127), rng.randint(-127, 127), rng.randint(0, 1023))
+            values[name] = value
+    if dials:
+        values["dials"] = tuple(dials)
     return values
+
+
+@pytest.mark.parametrize("cls", ALL_DEVICES, ids=lambda c: c.__name__)
+def test_declared_ranges_are_the_descriptors_logical_ranges(cls):
+    decoder = PointerDecoder(cls.descriptor())
+    assert set(cls.RANGES) == set(cls.AXES)
+    assert {n: (a.logical_min, a.logical_max) for n, a in decoder.axes.items()} == cls.RANGES
 
 
 @pytest.mark.parametrize("cls", ALL_DEVICES, ids=lambda c: c.__name__)
@@ -40,8 +47,6 @@ def test_fake_report_decodes_to_the_values_packed(cls):
     rng = random.Random(cls.__name__)
     for _ in range(50):
         values = sample_values(cls, rng)
-        if cls.__name__ == "Trackball16":
-            values["dx"], values["dy"] = rng.randint(-2047, 2047), rng.randint(-2047, 2047)
         report = decoder.decode(RawReport(1, device.fake_report(**values)))
         assert report is not None
         assert report.buttons == values["buttons"]
@@ -51,10 +56,20 @@ def test_fake_report_decodes_to_the_values_packed(cls):
 
 
 @pytest.mark.parametrize("cls", ALL_DEVICES, ids=lambda c: c.__name__)
+def test_fake_report_refuses_a_key_the_device_does_not_have(cls):
+    with pytest.raises(TypeError):
+        cls().fake_report(buttons=(1,), dxx=3)  # a misspelt dx must not pack as 0
+
+
+@pytest.mark.parametrize("cls", ALL_DEVICES, ids=lambda c: c.__name__)
 def test_fake_report_has_the_size_and_fields_hid_tools_reads(cls):
     theirs = oracle_descriptor(cls.descriptor())
     report = theirs.input_reports[cls.REPORT_ID or -1]
-    data = cls().fake_report(buttons=(1,), dx=-3, dy=4, wheel=-1, hwheel=1, x=77, y=88, dials=(1, -1, 2, 513))
+    values = {"dx": -3, "dy": 4, "wheel": -1, "hwheel": 1, "x": 77, "y": 88}
+    kwargs = {name: values[name] for name in cls.AXES if name in values}
+    if any(name.startswith("dial") for name in cls.AXES):
+        kwargs["dials"] = (1, -1, 2, 513)
+    data = cls().fake_report(buttons=(1,), **kwargs)
     assert len(data) == report.size
     decoded = PointerDecoder(cls.descriptor()).decode(RawReport(0, data))
     by_usage = {}

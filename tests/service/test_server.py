@@ -1,7 +1,11 @@
 """The socket server, in-process, over a real Unix socket in tmp_path.
 
-Behind the server sits ``TableController`` (see _socket_helpers): the
+Behind the server sits ``TableController`` (tests/helpers/sockets.py): the
 smallest real ``Controller``; the full daemon is tested in test_daemon*.py.
+The ``served`` fixture (conftest.py) starts the server, connects and
+subscribes clients, and closes everything at the end; the tests of other ways
+to listen (a stale or live socket file, TCP, systemd's socket, groups) make
+their own ``Server``.
 """
 
 from __future__ import annotations
@@ -27,45 +31,32 @@ def sock_path(tmp_path):
     return path
 
 
-async def start(tmp_path, names=("sim",), **kw):
-    server = Server(TableController(names), **kw)
-    await server.listen_unix(sock_path(tmp_path))
-    return server
-
-
 def orient(device="sim", t_us=1000, q=(1.0, 0.0, 0.0, 0.0), **kw):
     return Orientation(t_us=t_us, device=device, q=q, **kw)
 
 
-def test_hello_and_socket_mode(tmp_path):
+def test_hello_and_socket_mode(served):
     async def body():
-        server = await start(tmp_path, names=("left", "right"))
-        c = await LineClient.open(sock_path(tmp_path))
-        hello = await c.recv()
+        server = await served.start(names=("left", "right"))
+        hello = (await served.client()).hello
         assert hello["type"] == "hello" and hello["protocol"] == 1
         assert hello["devices"] == ["left", "right"] and hello["q_order"] == "wxyz"
-        assert stat.S_IMODE(os.stat(sock_path(tmp_path)).st_mode) == 0o600
-        await c.close()
-        await server.close()
-        assert not sock_path(tmp_path).exists()
+        assert stat.S_IMODE(os.stat(served.path).st_mode) == 0o600
+        await served.close()
+        assert not served.path.exists()
 
-    run(body())
+    served.run(body())
 
 
-def test_subscribe_receive_and_filter_by_device(tmp_path):
+def test_subscribe_receive_and_filter_by_device(served):
     async def body():
-        server = await start(tmp_path, names=("left", "right"))
-        both = await LineClient.open(sock_path(tmp_path))
-        left = await LineClient.open(sock_path(tmp_path))
-        for c in (both, left):
-            await c.recv()
-        await both.send({"cmd": "subscribe", "id": 1})
-        assert await both.recv() == {"type": "ok", "cmd": "subscribe", "devices": ["left", "right"], "id": 1}
-        initial = [await both.recv(), await both.recv()]
+        server = await served.start(names=("left", "right"))
+        both = await served.subscriber(id=1)
+        assert both.ok == {"type": "ok", "cmd": "subscribe", "devices": ["left", "right"], "id": 1}
+        initial = both.current
         assert {m["device"] for m in initial} == {"left", "right"} and all(m["seq"] == 0 for m in initial)
-        await left.send({"cmd": "subscribe", "devices": ["left"], "id": "L"})
-        assert (await left.recv())["devices"] == ["left"]
-        assert (await left.recv())["device"] == "left"
+        left = await served.subscriber(devices=["left"], id="L")
+        assert left.ok["devices"] == ["left"] and [m["device"] for m in left.current] == ["left"]
 
         server.publish(orient("right", 2_000_000, (0.0, 1.0, 0.0, 0.0)))
         server.publish(orient("left", 2_500_000, (0.0, 0.0, 1.0, 0.0), dragging=True,
@@ -85,23 +76,15 @@ def test_subscribe_receive_and_filter_by_device(tmp_path):
         server.publish(orient("left"))
         await both.send({"cmd": "ping", "id": 5})
         assert await both.recv() == {"type": "ok", "cmd": "ping", "devices": [], "id": 5}
-        for c in (both, left):
-            await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_get_set_reset_and_set_validation(tmp_path):
+def test_get_set_reset_and_set_validation(served):
     async def body():
-        server = await start(tmp_path)
-        watcher = await LineClient.open(sock_path(tmp_path))
-        c = await LineClient.open(sock_path(tmp_path))
-        await watcher.recv()
-        await c.recv()
-        await watcher.send({"cmd": "subscribe"})
-        await watcher.recv()
-        await watcher.recv()
+        server = await served.start()
+        watcher = await served.subscriber()
+        c = await served.client()
 
         await c.send({"cmd": "get", "id": "g"})
         got = await c.recv()
@@ -127,22 +110,15 @@ def test_get_set_reset_and_set_validation(tmp_path):
         assert (await watcher.recv())["seq"] == 2
         await c.send({"cmd": "get", "device": "ghost", "id": 1})
         assert (await c.recv())["error"] == "unknown_device"
-        await c.close()
-        await watcher.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_status_counts_clients_subscribers_and_errors(tmp_path):
+def test_status_counts_clients_subscribers_and_errors(served):
     async def body():
-        server = await start(tmp_path)
-        a = await LineClient.open(sock_path(tmp_path))
-        b = await LineClient.open(sock_path(tmp_path))
-        await a.recv()
-        await b.recv()
-        await b.send({"cmd": "subscribe"})
-        await b.recv()
+        server = await served.start()
+        a = await served.client()
+        await served.subscriber()
         await a.send(b"nonsense\n")
         await a.recv()
         server.publish(orient())
@@ -153,18 +129,14 @@ def test_status_counts_clients_subscribers_and_errors(tmp_path):
         assert st["server"]["bad_requests"] == 1 and st["server"]["published"] == 1
         assert st["devices"] == [{"name": "sim", "connected": True}]
         assert st["uptime"] >= 0
-        await a.close()
-        await b.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_malformed_line_keeps_connection_and_oversized_closes(tmp_path):
+def test_malformed_line_keeps_connection_and_oversized_closes(served):
     async def body():
-        server = await start(tmp_path, max_line_bytes=1024)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await served.start(max_line_bytes=1024)
+        c = await served.client()
         for junk in (b"{\n", b"[]\n", b'{"cmd":"warp","id":1}\n', b"\xff\n"):
             await c.send(junk)
             assert (await c.recv())["type"] == "error"
@@ -175,15 +147,12 @@ def test_malformed_line_keeps_connection_and_oversized_closes(tmp_path):
         assert err["error"] == "line_too_long"
         assert await asyncio.wait_for(c.reader.read(), 5) == b""  # closed by the server
         # The server itself is fine.
-        d = await LineClient.open(sock_path(tmp_path))
-        assert (await d.recv())["type"] == "hello"
-        await d.close()
-        await server.close()
+        await served.client()  # its hello is checked there
 
-    run(body())
+    served.run(body())
 
 
-def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(tmp_path):
+def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(served):
     """A client that never reads: the fast one gets every message, the slow one's
     backlog stays bounded (transport buffer under the high-water mark plus one
     batch, one pending line per device) and when it finally reads, the last
@@ -192,21 +161,17 @@ def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(tmp_path
     async def body():
         loop = asyncio.get_running_loop()
         high_water = 16 * 1024
-        server = await start(tmp_path, names=("a", "b"), high_water=high_water)
+        server = await served.start(names=("a", "b"), high_water=high_water)
         slow_sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         slow_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         slow_sock.setblocking(False)
-        await loop.sock_connect(slow_sock, str(sock_path(tmp_path)))
+        await loop.sock_connect(slow_sock, str(served.path))
         await loop.sock_sendall(slow_sock, b'{"cmd":"subscribe"}\n')
         while server.status()["subscribers"] < 1:
             await asyncio.sleep(0.005)
         (slow,) = server.sessions
 
-        fast = await LineClient.open(sock_path(tmp_path))
-        await fast.recv()
-        await fast.send({"cmd": "subscribe"})
-        for _ in range(3):
-            await fast.recv()
+        fast = await served.subscriber()
 
         n, batch = 20000, 100
         seqs = {"a": [], "b": []}
@@ -241,13 +206,11 @@ def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(tmp_path
                     last[msg["device"]] = msg["seq"]
         assert last == {"a": n // 2, "b": n // 2}
         slow_sock.close()
-        await fast.close()
-        await server.close()
 
-    run(body(), timeout=60)
+    served.run(body(), timeout=60)
 
 
-def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(tmp_path):
+def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(served):
     """publish_batch with hundreds of orientations (the read after a long stall) to a
     client that does not read and is not paused yet: its transport buffer stays within
     the high-water mark plus BATCH_WRITE_BYTES and the rest of the batch is conflated
@@ -256,10 +219,10 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(tmp_path
     async def body():
         loop = asyncio.get_running_loop()
         high_water = 16 * 1024
-        server = await start(tmp_path, names=("a",), high_water=high_water)
+        server = await served.start(names=("a",), high_water=high_water)
         slow_sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         slow_sock.setblocking(False)
-        await loop.sock_connect(slow_sock, str(sock_path(tmp_path)))
+        await loop.sock_connect(slow_sock, str(served.path))
         await loop.sock_sendall(slow_sock, b'{"cmd":"subscribe"}\n')
         while server.status()["subscribers"] < 1:
             await asyncio.sleep(0.005)
@@ -267,11 +230,7 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(tmp_path
         # A small kernel send buffer on the server's side of the slow connection: the
         # batch lands in the transport's buffer almost at once, as with a full socket.
         slow.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
-        fast = await LineClient.open(sock_path(tmp_path))
-        await fast.recv()
-        await fast.send({"cmd": "subscribe"})
-        await fast.recv()
-        await fast.recv()
+        fast = await served.subscriber()
         assert not slow.paused and slow.transport.get_write_buffer_size() == 0
         n = 600  # about 70 kB of lines, in one batch
         server.publish_batch([orient("a", (i + 1) * 125) for i in range(n)])
@@ -279,13 +238,11 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(tmp_path
         assert slow.paused and len(slow.pending) == 1 and slow.counters["conflated"] > n // 2
         assert [(await fast.recv())["seq"] for _ in range(n)] == list(range(1, n + 1))
         slow_sock.close()
-        await fast.close()
-        await server.close()
 
-    run(body(), timeout=30)
+    served.run(body(), timeout=30)
 
 
-def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(tmp_path):
+def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(served):
     """publish_batch of a multi-device read: full-rate subscribers of every device get
     every line in order (the joined runs), one subscribed to a single device gets only its
     lines (line by line), a rate-limited one gets the latest; every line is counted as
@@ -293,22 +250,10 @@ def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(tmp
     ``publish`` would."""
 
     async def body():
-        server = await start(tmp_path, names=("a", "b"))
-        full = [await LineClient.open(sock_path(tmp_path)) for _ in range(2)]
-        only_b = await LineClient.open(sock_path(tmp_path))
-        slow_rate = await LineClient.open(sock_path(tmp_path))
-        for c in (*full, only_b, slow_rate):
-            await c.recv()
-        for c in full:
-            await c.send({"cmd": "subscribe"})
-            for _ in range(3):  # ok and the two initial states
-                await c.recv()
-        await only_b.send({"cmd": "subscribe", "devices": ["b"]})
-        await only_b.recv()
-        await only_b.recv()
-        await slow_rate.send({"cmd": "subscribe", "rate": 1})
-        for _ in range(3):
-            await slow_rate.recv()
+        server = await served.start(names=("a", "b"))
+        full = [await served.subscriber() for _ in range(2)]
+        only_b = await served.subscriber(devices=["b"])
+        slow_rate = await served.subscriber(rate=1)
         n = 300  # about 35 kB: several runs of BATCH_WRITE_BYTES
         batch = [orient("a" if i % 3 else "b", (i + 1) * 125, dragging=True,
                         arc=((0.0, 0.0, 1.0), (0.0, 0.6, 0.8))) for i in range(n)]
@@ -331,11 +276,8 @@ def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(tmp
         # The stream lines only (the initial states are replies): every one, once each.
         assert sent["all"] == [n, n] and sent["b"] == [seqs["b"]]
         assert sent["rate"][0] <= 4  # one per device at most per second, the latest
-        for c in (*full, only_b, slow_rate):
-            await c.close()
-        await server.close()
 
-    run(body(), timeout=30)
+    served.run(body(), timeout=30)
 
 
 def test_runs_join_lines_into_write_sized_pieces():
@@ -351,24 +293,18 @@ def test_runs_join_lines_into_write_sized_pieces():
     assert _runs([("a", b"x\n")]) == [(b"x\n", 0, 1)]
 
 
-def test_rate_limited_subscriber_gets_latest_at_most_rate(tmp_path):
+def test_rate_limited_subscriber_gets_latest_at_most_rate(served):
     async def body():
-        server = await start(tmp_path)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
-        await c.send({"cmd": "subscribe", "rate": 20})
-        await c.recv()
-        await c.recv()
+        server = await served.start()
+        c = await served.subscriber(rate=20)
         for i in range(1, 101):
             server.publish(orient(t_us=i))
         msg = await c.recv_until(lambda m: m.get("seq") == 100, timeout=5)
         assert msg["t"] == 100 / 1e6
         st = server.status()
         assert st["server"]["conflated"] > 50
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
 def test_stale_socket_replaced_live_socket_kept_file_refused(tmp_path):
@@ -466,37 +402,32 @@ def test_socket_group_and_mode(tmp_path):
     run(body())
 
 
-def test_controller_failure_is_an_internal_error_reply_not_a_dropped_connection(tmp_path):
+def test_controller_failure_is_an_internal_error_reply_not_a_dropped_connection(served):
     class Broken(TableController):
         def reset(self, device):
             raise RuntimeError("boom")
 
     async def body():
-        server = Server(Broken())
-        await server.listen_unix(sock_path(tmp_path))
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        await served.start(controller=Broken())
+        c = await served.client()
         await c.send({"cmd": "reset", "id": 1})
         err = await c.recv()
         assert err["error"] == "internal" and "boom" in err["message"] and err["id"] == 1
         await c.send({"cmd": "ping", "id": 2})
         assert (await c.recv())["id"] == 2
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
 BIG_INT = "1" + "0" * 400  # a JSON integer beyond the range of a double
 
 
-def test_overflowing_numbers_get_error_replies_and_the_connection_stays(tmp_path):
-    """Review C1: ``id: 1e999`` (inf) and 400-digit integers used to tear the connection down."""
+def test_overflowing_numbers_get_error_replies_and_the_connection_stays(served):
+    """``id: 1e999`` (inf) and 400-digit integers are bad requests, answered; the connection stays."""
 
     async def body():
-        server = await start(tmp_path)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await served.start()
+        c = await served.client()
         lines = [
             b'{"cmd":"ping","id":1e999}\n',
             b'{"cmd":"set","id":2,"q":[' + BIG_INT.encode() + b',0,0,0]}\n',
@@ -511,37 +442,31 @@ def test_overflowing_numbers_get_error_replies_and_the_connection_stays(tmp_path
         await c.send({"cmd": "ping", "id": "alive"})
         assert await c.recv() == {"type": "ok", "cmd": "ping", "devices": [], "id": "alive"}
         assert server.status()["subscribers"] == 0
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_set_with_huge_finite_components_normalizes(tmp_path):
-    """Review C10/P1: [1e200, 1e200, 0, 0] is a valid direction, not "zero"."""
+def test_set_with_huge_finite_components_normalizes(served):
+    """[1e200, 1e200, 0, 0] is a valid direction (its squared norm overflows, it is not zero)."""
 
     async def body():
-        server = await start(tmp_path)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await served.start()
+        c = await served.client()
         await c.send({"cmd": "set", "q": [1e200, 1e200, 0, 0], "id": 1})
         reply = await c.recv()
         assert reply["type"] == "orientation"
         assert reply["q"] == pytest.approx([0.5**0.5, 0.5**0.5, 0.0, 0.0])
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
 @pytest.mark.parametrize("request_", [{"rate": 1e-300}, {"rate": 1e300}, {"devices": []}, {"devices": ["nosuch"]}])
-def test_a_refused_subscribe_changes_nothing(tmp_path, request_):
-    """Review C2/C14: the error reply used to come with the stream anyway (half applied)."""
+def test_a_refused_subscribe_changes_nothing(served, request_):
+    """The error reply comes alone: no current state, no stream (nothing half applied)."""
 
     async def body():
-        server = await start(tmp_path)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await served.start()
+        c = await served.client()
         await c.send({"cmd": "subscribe", "id": 1, **request_})
         err = await c.recv()
         assert err["type"] == "error" and err["id"] == 1 and err["error"] in ("bad_request", "unknown_device")
@@ -550,33 +475,26 @@ def test_a_refused_subscribe_changes_nothing(tmp_path, request_):
         await c.send({"cmd": "ping", "id": 2})
         # The next line is the ping's reply: neither the current state nor the publish was streamed.
         assert (await c.recv())["id"] == 2
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_a_refused_subscribe_keeps_the_previous_subscription(tmp_path):
+def test_a_refused_subscribe_keeps_the_previous_subscription(served):
     async def body():
-        server = await start(tmp_path, names=("left", "right"))
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
-        await c.send({"cmd": "subscribe", "devices": ["left"], "id": 1})
-        assert (await c.recv())["type"] == "ok"
-        assert (await c.recv())["device"] == "left"
+        server = await served.start(names=("left", "right"))
+        c = await served.subscriber(devices=["left"], id=1)
+        assert [m["device"] for m in c.current] == ["left"]
         await c.send({"cmd": "subscribe", "devices": ["right", "nosuch"], "id": 2})
         assert (await c.recv())["error"] == "unknown_device"
         server.publish(orient(device="right", t_us=1))
         server.publish(orient(device="left", t_us=2))
         msg = await c.recv()
         assert msg["device"] == "left" and msg["t"] == 2 / 1e6
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_not_applied(tmp_path):
+def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_not_applied(served):
     """A NaN from behind the controller (a bug) must not tear down the transport or half-subscribe."""
 
     class NaNController(TableController):
@@ -584,10 +502,8 @@ def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_no
             return Orientation(t_us=0, device=device, q=(float("nan"), 0.0, 0.0, 1.0))
 
     async def body():
-        server = Server(NaNController())
-        await server.listen_unix(sock_path(tmp_path))
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await served.start(controller=NaNController())
+        c = await served.client()
         await c.send({"cmd": "get", "id": 1})
         err = await c.recv()
         assert err["error"] == "internal" and err["id"] == 1
@@ -597,40 +513,31 @@ def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_no
         assert server.status()["subscribers"] == 0
         await c.send({"cmd": "ping", "id": 3})
         assert (await c.recv())["id"] == 3
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_sessions_use_the_servers_clock(tmp_path):
-    """Review C13: the rate limiter must compare times of one clock, the injected one."""
+def test_sessions_use_the_servers_clock(served):
+    """The rate limiter compares times of one clock, the injected one."""
     fake = {"now": 0}
 
     async def body():
-        server = await start(tmp_path, clock_ns=lambda: fake["now"])
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
-        await c.send({"cmd": "subscribe", "rate": 10})
-        await c.recv()  # ok
-        await c.recv()  # the current state; the next message is due at fake time 0.1 s
+        server = await served.start(clock_ns=lambda: fake["now"])
+        c = await served.subscriber(rate=10)  # the next message is due at fake time 0.1 s
         fake["now"] = 200_000_000  # 0.2 s later on the server's clock
         server.publish(orient(t_us=7))
         # With time.monotonic_ns() in the session, "due" would be hours ahead of the fake clock.
         msg = await c.recv(timeout=2.0)
         assert msg["t"] == 7 / 1e6
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
 
 
-def test_a_read_only_connection_gets_forbidden_for_set_and_reset_and_may_read(tmp_path):
+def test_a_read_only_connection_gets_forbidden_for_set_and_reset_and_may_read(served):
     async def body():
-        server = await start(tmp_path)
+        server = await served.start()
         server.control_policy = lambda transport: False  # the endpoint lets this peer read only
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()  # hello
+        c = await served.client()
         for cmd in ({"cmd": "set", "q": [0, 1, 0, 0], "id": 1}, {"cmd": "reset", "id": 2}):
             await c.send(cmd)
             reply = await c.recv_until(lambda m: m.get("id") == cmd["id"])
@@ -639,7 +546,5 @@ def test_a_read_only_connection_gets_forbidden_for_set_and_reset_and_may_read(tm
         got = await c.recv_until(lambda m: m.get("id") == 3)
         assert got["type"] == "orientation" and got["q"] == [1.0, 0.0, 0.0, 0.0]  # nothing changed
         assert server.counters["forbidden"] == 2
-        await c.close()
-        await server.close()
 
-    run(body())
+    served.run(body())
