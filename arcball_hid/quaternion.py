@@ -3,8 +3,8 @@
 Quaternions are ``(w, x, y, z)`` tuples (``w`` = cos(angle/2)), points and
 vectors 3-tuples, in the view frame: x right, y up, z toward the viewer.  The
 socket protocol, the state file, the client and ``subscribe`` need only this,
-so they import it instead of ``arcball`` (which pulls in numpy: about 50 ms of
-a client's start-up).  ``arcball`` re-exports every name.
+so they import it instead of ``arcball``, which pulls in numpy and with it a
+large part of a client's start-up time.  ``arcball`` re-exports every name.
 """
 
 from __future__ import annotations

@@ -451,8 +451,9 @@ def _floats(values: Any) -> str:
 
 def encode_orientation(o: Orientation, seq: int) -> bytes:
     """The stream line for ``o``: the same bytes as
-    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, in 40% of the time
-    (the daemon encodes every orientation once, at up to 8 kHz).  Raises ValueError on NaN/inf."""
+    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, without building the
+    message and its dict (the daemon encodes every orientation once, at up to 8 kHz).
+    Raises ValueError on NaN/inf."""
     # One f-string of reprs (repr of a finite float is what json.dumps writes), and one
     # finiteness test on the sum: a NaN or infinity anywhere makes it non-finite.
     w, x, y, z = o.q

@@ -14,9 +14,9 @@ One pause monitor per CPU runs beside them through the first two phases: a
 process pinned to that CPU that only sleeps 1 ms at a time and notes every
 wake-up over ``--pause-ms`` (1) late, as the span from going to sleep to
 waking (so a pause is placed to within 1 ms, and a little more is left out
-than the pause itself).  The VMs this project runs on are paused
-by their host, mostly both vCPUs at once, for 1-130 ms at a time and 3-10 % of
-the time (a bare sleep loop shows it with nothing else running), and no process
+than the pause itself).  Virtual machines are paused by their host, often
+every vCPU at once, for milliseconds to a good part of a second (a bare sleep
+loop shows it with nothing else running; each phase prints what it saw), and no process
 on the machine, the relay included, can deliver a report written during a pause
 before the pause ends.  Each phase prints the pauses it saw, and its
 percentiles once more over the deliveries whose span (write to recv) overlapped
@@ -210,7 +210,7 @@ def collect(socks: list[socket.socket], parse, until_ns: int, per_line: bool) ->
 
 
 # The two fields the bench needs, found without parsing the whole line: after a pause a
-# backlog of hundreds of lines arrives at once, and json.loads on each (6 us) would delay the
+# backlog of hundreds of lines arrives at once, and json.loads on each would delay the
 # next recv, i.e. put the collector's own cost into the daemon's tail.
 ORIENTATION_SEQ_T = re.compile(rb'"type":"orientation",[^\n]*?"seq":(\d+),"t":([0-9.eE+-]+)')
 
@@ -493,8 +493,8 @@ def main() -> int:
     ap.add_argument("--backlog-bursts", type=int, default=10, help="backlog phase: bursts per system (default 10)")
     ap.add_argument("--monitor-step-us", type=int, default=1000,
                     help="the pause monitors' sleep: a pause is placed to within this (default 1000; 0: no "
-                         "monitors).  Shorter costs the systems measured: at 200 their wake-ups (10 000/s) "
-                         "raised the daemon's p50 by 0.04-0.1 ms")
+                         "monitors).  Shorter costs the systems measured: the monitors' wake-ups take "
+                         "CPU from the daemon and show in its percentiles")
     ap.add_argument("--dump", type=Path, metavar="FILE", help="also write every sample and pause to FILE (JSON)")
     args = ap.parse_args()
     period_us = 1_000_000 // args.rate

@@ -17,8 +17,8 @@ the same run:
   (the pipeline and the JSON in replay's chunks; the share of
   ``Arcball.drag_batch`` inside ``feed_batch``).
 
-Prints reports/s and the ratio to each peer.  Goal (issue 4): > 500,000
-reports/s end to end.
+Prints reports/s and the ratio to each peer.  Goal: > 500,000 reports/s
+end to end.
 """
 
 from __future__ import annotations

@@ -31,9 +31,9 @@ button leaves it as it was (a SpaceMouse sends its buttons in report 3 and its
 motion in reports 1 and 2).  Absolute axes read ``logical_min`` until the first
 report that carries them.
 
-Why generated code: decoding must cost about a microsecond (the issue's goal
-is under 2 us per report), which a loop over field objects cannot reach in
-Python.  Each report ID's plan is turned into a few lines of straight Python
+Why generated code: the daemon decodes every report of an 8 kHz device on the
+event loop, and a loop over field objects costs several times what straight
+code does in Python.  Each report ID's plan is turned into a few lines of straight Python
 (shift, mask, sign), compiled once; ``source(report_id)`` shows them, and the
 tests check them against ``fields.extract`` and against hid-tools.
 """

@@ -21,7 +21,7 @@ Rules of this module:
   count mismatch, a recording cut off mid-line) is skipped and listed in
   ``Recording.warnings``: one torn line must not lose a long recording.
 * Events belong to the last ``D:`` seen (device 0 without any).
-* Speed: replay reads a million events per second or more, so the reader does
+* Speed: replay goes through whole recordings at once, so the reader does
   the regular ``E:`` lines with numpy (lines of one length that share one layout
   are parsed as a matrix) and only the rest line by line.  Events are kept
   packed (``PackedReports``); ``RecordedDevice.events`` are built on request.

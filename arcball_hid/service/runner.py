@@ -76,10 +76,10 @@ class DeviceRunner:
     async def stop(self) -> None:
         """Cancel the device's tasks, then release the device.  Never raises; waits at most STOP_WAIT_S.
 
-        The sources let a cancellation through wherever they wait (the serial
-        source no longer uses ``asyncio.wait_for``, which on Python 3.11 could
-        drop one), so one cancel ends the task; the bound only guards against a
-        backend bug, which is logged rather than hanging the shutdown.
+        The sources let a cancellation through wherever they wait (none waits in
+        ``asyncio.wait_for``, which on Python 3.11 can swallow one), so one cancel
+        ends the task; the bound only guards against a backend bug, which is
+        logged rather than hanging the shutdown.
         """
         self._stopping = True
         if self.source is not None:

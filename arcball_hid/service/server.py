@@ -263,11 +263,10 @@ class ClientSession(asyncio.Protocol):
         """``offer`` of every item, for a full-rate session that is not paused and wants every
         device in ``items``.  ``runs`` are the same lines joined into pieces of about
         BATCH_WRITE_BYTES, (bytes, first item, item after the last), built once for all such
-        sessions: a read brings 8 reports at 8 kHz and hundreds after a stall, and one call
-        per line per subscriber cost 7 of the 21 us a report took at 100 reports a read (now
-        4.7), and about a tenth of the daemon's CPU at 8 kHz with 32 subscribers.  If a
-        write makes the client pause, the items after that piece are conflated, as
-        ``offer`` would."""
+        sessions: a read brings several reports at 8 kHz and hundreds after a stall, and one
+        call per line per subscriber would make the fan-out, not the pipeline, the cost of
+        a report.  If a write makes the client pause, the items after that piece are
+        conflated, as ``offer`` would."""
         for run, first, after in runs:
             self.queue.append(run)
             self.queued_bytes += len(run)

@@ -1,7 +1,7 @@
 """PointerDecoder against hid-tools (the oracle), on every shared descriptor and test device.
 
-hid-tools is imported here only, never by the package (GPL-2.0, about 10 us a
-report).  Reports are random bytes from a seeded generator, so a failure
+hid-tools is imported here only, never by the package (GPL-2.0, and several
+times slower than the decoder; see bench/bench_decode.py).  Reports are random bytes from a seeded generator, so a failure
 reproduces; the sequence mixes report IDs so held state (buttons, absolute
 axes) is exercised across reports.
 """

@@ -19,11 +19,10 @@ def test_bytes_still_on_their_way_through_the_kernel_count_as_pending(tmp_path):
     """Right after a write to the master the bytes sit in the tty's flip buffer, not yet in FIONREAD.
 
     Each round is what the runner does after a vanish: a fresh pty, one burst,
-    then the drain asks what is pending.  Before the fix ``_pending`` read
-    FIONREAD alone, which there read 0 in one round in 10 to 200 on this
-    machine (the kernel worker runs late more often under load), so 1000
-    rounds caught it in most runs; now it must be exact in every round, and
-    the bytes are all still there for a reader.
+    then the drain asks what is pending.  FIONREAD alone can read 0 there (the
+    kernel worker that moves the flip buffer runs late, more often under load),
+    so many rounds are run; the count must be exact in every round, and the
+    bytes all still there for a reader.
     """
     fw = Firmware(Trackball(), gestures.make("random_walk", 1000, seed=4, duration_s=0.1))
     runner = PtyRunner(fw, link=str(tmp_path / "ttyACM0"), realtime=False)

@@ -68,5 +68,5 @@ class Served:
 
 
 @pytest.fixture
-def served(tmp_path) -> Served:
+def unix_server(tmp_path) -> Served:
     return Served(tmp_path / "s.sock")

@@ -120,7 +120,7 @@ def cli(capsys, *args: str) -> tuple[int, str, str]:
 
 @pytest.mark.parametrize("command", ["ctl", "subscribe"])
 def test_a_malformed_tcp_address_is_a_message_not_a_traceback(command, capsys):
-    """Review C10: ``--socket tcp:nohost`` raised ValueError from int('nohost')."""
+    """``--socket tcp:nohost`` is a usage message naming the expected form, not a ValueError traceback."""
     args = ["--socket", "tcp:nohost"] + (["get"] if command == "ctl" else [])
     code, _, err = cli(capsys, command, *args)
     assert code == 2
@@ -131,7 +131,7 @@ def test_a_malformed_tcp_address_is_a_message_not_a_traceback(command, capsys):
 
 @pytest.mark.parametrize("command", ["ctl", "subscribe"])
 def test_cannot_reach_names_the_resolved_socket_path(command, tmp_path, monkeypatch, capsys):
-    """Review C10: "at the default socket" told a newcomer nothing; the path is what they need."""
+    """The error names the socket path it tried (resolved from the environment), not just "the default"."""
     missing = tmp_path / "nobody-here.sock"
     monkeypatch.setenv("ARCBALL_HID_SOCKET", str(missing))
     code, _, err = cli(capsys, command, *(["get"] if command == "ctl" else []))
@@ -140,7 +140,7 @@ def test_cannot_reach_names_the_resolved_socket_path(command, tmp_path, monkeypa
 
 
 def test_ctl_set_normalizes_huge_components(served, capsys):
-    """Review C10/P1: ``ctl set 1e200 1e200 0 0`` said "q must not be zero" (the norm overflowed)."""
+    """``ctl set 1e200 1e200 0 0`` normalizes (its squared norm overflows; it is not zero)."""
     code, out, err = cli(capsys, "ctl", "--socket", str(served.path), "set", "1e200", "1e200", "0", "0")
     assert code == 0, err
     assert json.loads(out)["q"] == pytest.approx([0.5**0.5, 0.5**0.5, 0.0, 0.0])
@@ -150,7 +150,7 @@ def test_ctl_set_normalizes_huge_components(served, capsys):
 
 @pytest.mark.timeout(10)
 def test_client_timeout_property_applies_to_the_connected_socket(served):
-    """Review R3: subscribe.py set client._sock's timeout itself; the property does it now.
+    """Setting ``Client.timeout`` reaches the connected socket (subscribe relies on it).
     (Connected with no timeout: if setting one did not reach the socket, the read would hang.)"""
     with Client(served.path, timeout=None) as c:
         c.timeout = 0.05
@@ -172,7 +172,7 @@ def test_tcp_addresses_share_one_parser():
 
 def test_importing_the_client_does_not_import_numpy():
     """A program that only subscribes (a viewer, a Blender script) imports the client
-    module alone: it must not pull in numpy by way of wire -> arcball (70 ms)."""
+    module alone: it must not pull in numpy (slow to import) by way of wire -> arcball."""
     import subprocess
     import sys
 

@@ -62,7 +62,7 @@ def frames_of(firmware: Firmware) -> tuple[bytes, list[bytes]]:
 
 
 # ---------------------------------------------------------------------------
-# C7: the pipeline's loss count follows the transport's, late frames included
+# The pipeline's loss count follows the transport's, late frames included
 # ---------------------------------------------------------------------------
 
 
@@ -151,7 +151,7 @@ def test_drops_and_reorders_give_the_transport_loss_count(workdir):
 
 
 # ---------------------------------------------------------------------------
-# C6: at shutdown the state loop's write in flight lands before the final flush
+# At shutdown the state loop's write in flight lands before the final flush
 # ---------------------------------------------------------------------------
 
 
@@ -199,7 +199,7 @@ def test_stop_lets_the_state_write_in_flight_finish_before_the_final_flush(workd
 
 
 # ---------------------------------------------------------------------------
-# C11: a SIGHUP during a reload is not dropped
+# A SIGHUP during a reload is not dropped
 # ---------------------------------------------------------------------------
 
 
@@ -247,7 +247,7 @@ def test_two_hups_during_a_reload_give_one_more_reload_with_the_newest_config(wo
 
 
 # ---------------------------------------------------------------------------
-# C4: a device the pipeline cannot use ends "unusable", not in a restart loop
+# A device the pipeline cannot use ends "unusable", not in a restart loop
 # ---------------------------------------------------------------------------
 
 

@@ -2,7 +2,7 @@
 
 Behind the server sits ``TableController`` (tests/helpers/sockets.py): the
 smallest real ``Controller``; the full daemon is tested in test_daemon*.py.
-The ``served`` fixture (conftest.py) starts the server, connects and
+The ``unix_server`` fixture (conftest.py) starts the server, connects and
 subscribes clients, and closes everything at the end; the tests of other ways
 to listen (a stale or live socket file, TCP, systemd's socket, groups) make
 their own ``Server``.
@@ -35,27 +35,27 @@ def orient(device="sim", t_us=1000, q=(1.0, 0.0, 0.0, 0.0), **kw):
     return Orientation(t_us=t_us, device=device, q=q, **kw)
 
 
-def test_hello_and_socket_mode(served):
+def test_hello_and_socket_mode(unix_server):
     async def body():
-        server = await served.start(names=("left", "right"))
-        hello = (await served.client()).hello
+        server = await unix_server.start(names=("left", "right"))
+        hello = (await unix_server.client()).hello
         assert hello["type"] == "hello" and hello["protocol"] == 1
         assert hello["devices"] == ["left", "right"] and hello["q_order"] == "wxyz"
-        assert stat.S_IMODE(os.stat(served.path).st_mode) == 0o600
-        await served.close()
-        assert not served.path.exists()
+        assert stat.S_IMODE(os.stat(unix_server.path).st_mode) == 0o600
+        await unix_server.close()
+        assert not unix_server.path.exists()
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_subscribe_receive_and_filter_by_device(served):
+def test_subscribe_receive_and_filter_by_device(unix_server):
     async def body():
-        server = await served.start(names=("left", "right"))
-        both = await served.subscriber(id=1)
+        server = await unix_server.start(names=("left", "right"))
+        both = await unix_server.subscriber(id=1)
         assert both.ok == {"type": "ok", "cmd": "subscribe", "devices": ["left", "right"], "id": 1}
         initial = both.current
         assert {m["device"] for m in initial} == {"left", "right"} and all(m["seq"] == 0 for m in initial)
-        left = await served.subscriber(devices=["left"], id="L")
+        left = await unix_server.subscriber(devices=["left"], id="L")
         assert left.ok["devices"] == ["left"] and [m["device"] for m in left.current] == ["left"]
 
         server.publish(orient("right", 2_000_000, (0.0, 1.0, 0.0, 0.0)))
@@ -77,14 +77,14 @@ def test_subscribe_receive_and_filter_by_device(served):
         await both.send({"cmd": "ping", "id": 5})
         assert await both.recv() == {"type": "ok", "cmd": "ping", "devices": [], "id": 5}
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_get_set_reset_and_set_validation(served):
+def test_get_set_reset_and_set_validation(unix_server):
     async def body():
-        server = await served.start()
-        watcher = await served.subscriber()
-        c = await served.client()
+        server = await unix_server.start()
+        watcher = await unix_server.subscriber()
+        c = await unix_server.client()
 
         await c.send({"cmd": "get", "id": "g"})
         got = await c.recv()
@@ -111,14 +111,14 @@ def test_get_set_reset_and_set_validation(served):
         await c.send({"cmd": "get", "device": "ghost", "id": 1})
         assert (await c.recv())["error"] == "unknown_device"
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_status_counts_clients_subscribers_and_errors(served):
+def test_status_counts_clients_subscribers_and_errors(unix_server):
     async def body():
-        server = await served.start()
-        a = await served.client()
-        await served.subscriber()
+        server = await unix_server.start()
+        a = await unix_server.client()
+        await unix_server.subscriber()
         await a.send(b"nonsense\n")
         await a.recv()
         server.publish(orient())
@@ -130,13 +130,13 @@ def test_status_counts_clients_subscribers_and_errors(served):
         assert st["devices"] == [{"name": "sim", "connected": True}]
         assert st["uptime"] >= 0
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_malformed_line_keeps_connection_and_oversized_closes(served):
+def test_malformed_line_keeps_connection_and_oversized_closes(unix_server):
     async def body():
-        server = await served.start(max_line_bytes=1024)
-        c = await served.client()
+        server = await unix_server.start(max_line_bytes=1024)
+        c = await unix_server.client()
         for junk in (b"{\n", b"[]\n", b'{"cmd":"warp","id":1}\n', b"\xff\n"):
             await c.send(junk)
             assert (await c.recv())["type"] == "error"
@@ -147,12 +147,12 @@ def test_malformed_line_keeps_connection_and_oversized_closes(served):
         assert err["error"] == "line_too_long"
         assert await asyncio.wait_for(c.reader.read(), 5) == b""  # closed by the server
         # The server itself is fine.
-        await served.client()  # its hello is checked there
+        await unix_server.client()  # its hello is checked there
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(served):
+def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(unix_server):
     """A client that never reads: the fast one gets every message, the slow one's
     backlog stays bounded (transport buffer under the high-water mark plus one
     batch, one pending line per device) and when it finally reads, the last
@@ -161,17 +161,17 @@ def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(served):
     async def body():
         loop = asyncio.get_running_loop()
         high_water = 16 * 1024
-        server = await served.start(names=("a", "b"), high_water=high_water)
+        server = await unix_server.start(names=("a", "b"), high_water=high_water)
         slow_sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         slow_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         slow_sock.setblocking(False)
-        await loop.sock_connect(slow_sock, str(served.path))
+        await loop.sock_connect(slow_sock, str(unix_server.path))
         await loop.sock_sendall(slow_sock, b'{"cmd":"subscribe"}\n')
         while server.status()["subscribers"] < 1:
             await asyncio.sleep(0.005)
         (slow,) = server.sessions
 
-        fast = await served.subscriber()
+        fast = await unix_server.subscriber()
 
         n, batch = 20000, 100
         seqs = {"a": [], "b": []}
@@ -207,10 +207,10 @@ def test_slow_subscriber_is_conflated_bounded_and_does_not_stall_others(served):
         assert last == {"a": n // 2, "b": n // 2}
         slow_sock.close()
 
-    served.run(body(), timeout=60)
+    unix_server.run(body(), timeout=60)
 
 
-def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(served):
+def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(unix_server):
     """publish_batch with hundreds of orientations (the read after a long stall) to a
     client that does not read and is not paused yet: its transport buffer stays within
     the high-water mark plus BATCH_WRITE_BYTES and the rest of the batch is conflated
@@ -219,10 +219,10 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(served):
     async def body():
         loop = asyncio.get_running_loop()
         high_water = 16 * 1024
-        server = await served.start(names=("a",), high_water=high_water)
+        server = await unix_server.start(names=("a",), high_water=high_water)
         slow_sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         slow_sock.setblocking(False)
-        await loop.sock_connect(slow_sock, str(served.path))
+        await loop.sock_connect(slow_sock, str(unix_server.path))
         await loop.sock_sendall(slow_sock, b'{"cmd":"subscribe"}\n')
         while server.status()["subscribers"] < 1:
             await asyncio.sleep(0.005)
@@ -230,7 +230,7 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(served):
         # A small kernel send buffer on the server's side of the slow connection: the
         # batch lands in the transport's buffer almost at once, as with a full socket.
         slow.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
-        fast = await served.subscriber()
+        fast = await unix_server.subscriber()
         assert not slow.paused and slow.transport.get_write_buffer_size() == 0
         n = 600  # about 70 kB of lines, in one batch
         server.publish_batch([orient("a", (i + 1) * 125) for i in range(n)])
@@ -239,10 +239,10 @@ def test_a_huge_batch_cannot_push_a_slow_subscriber_far_past_high_water(served):
         assert [(await fast.recv())["seq"] for _ in range(n)] == list(range(1, n + 1))
         slow_sock.close()
 
-    served.run(body(), timeout=30)
+    unix_server.run(body(), timeout=30)
 
 
-def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(served):
+def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(unix_server):
     """publish_batch of a multi-device read: full-rate subscribers of every device get
     every line in order (the joined runs), one subscribed to a single device gets only its
     lines (line by line), a rate-limited one gets the latest; every line is counted as
@@ -250,10 +250,10 @@ def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(ser
     ``publish`` would."""
 
     async def body():
-        server = await served.start(names=("a", "b"))
-        full = [await served.subscriber() for _ in range(2)]
-        only_b = await served.subscriber(devices=["b"])
-        slow_rate = await served.subscriber(rate=1)
+        server = await unix_server.start(names=("a", "b"))
+        full = [await unix_server.subscriber() for _ in range(2)]
+        only_b = await unix_server.subscriber(devices=["b"])
+        slow_rate = await unix_server.subscriber(rate=1)
         n = 300  # about 35 kB: several runs of BATCH_WRITE_BYTES
         batch = [orient("a" if i % 3 else "b", (i + 1) * 125, dragging=True,
                         arc=((0.0, 0.0, 1.0), (0.0, 0.6, 0.8))) for i in range(n)]
@@ -277,7 +277,7 @@ def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(ser
         assert sent["all"] == [n, n] and sent["b"] == [seqs["b"]]
         assert sent["rate"][0] <= 4  # one per device at most per second, the latest
 
-    served.run(body(), timeout=30)
+    unix_server.run(body(), timeout=30)
 
 
 def test_runs_join_lines_into_write_sized_pieces():
@@ -293,10 +293,10 @@ def test_runs_join_lines_into_write_sized_pieces():
     assert _runs([("a", b"x\n")]) == [(b"x\n", 0, 1)]
 
 
-def test_rate_limited_subscriber_gets_latest_at_most_rate(served):
+def test_rate_limited_subscriber_gets_latest_at_most_rate(unix_server):
     async def body():
-        server = await served.start()
-        c = await served.subscriber(rate=20)
+        server = await unix_server.start()
+        c = await unix_server.subscriber(rate=20)
         for i in range(1, 101):
             server.publish(orient(t_us=i))
         msg = await c.recv_until(lambda m: m.get("seq") == 100, timeout=5)
@@ -304,7 +304,7 @@ def test_rate_limited_subscriber_gets_latest_at_most_rate(served):
         st = server.status()
         assert st["server"]["conflated"] > 50
 
-    served.run(body())
+    unix_server.run(body())
 
 
 def test_stale_socket_replaced_live_socket_kept_file_refused(tmp_path):
@@ -402,32 +402,32 @@ def test_socket_group_and_mode(tmp_path):
     run(body())
 
 
-def test_controller_failure_is_an_internal_error_reply_not_a_dropped_connection(served):
+def test_controller_failure_is_an_internal_error_reply_not_a_dropped_connection(unix_server):
     class Broken(TableController):
         def reset(self, device):
             raise RuntimeError("boom")
 
     async def body():
-        await served.start(controller=Broken())
-        c = await served.client()
+        await unix_server.start(controller=Broken())
+        c = await unix_server.client()
         await c.send({"cmd": "reset", "id": 1})
         err = await c.recv()
         assert err["error"] == "internal" and "boom" in err["message"] and err["id"] == 1
         await c.send({"cmd": "ping", "id": 2})
         assert (await c.recv())["id"] == 2
 
-    served.run(body())
+    unix_server.run(body())
 
 
 BIG_INT = "1" + "0" * 400  # a JSON integer beyond the range of a double
 
 
-def test_overflowing_numbers_get_error_replies_and_the_connection_stays(served):
+def test_overflowing_numbers_get_error_replies_and_the_connection_stays(unix_server):
     """``id: 1e999`` (inf) and 400-digit integers are bad requests, answered; the connection stays."""
 
     async def body():
-        server = await served.start()
-        c = await served.client()
+        server = await unix_server.start()
+        c = await unix_server.client()
         lines = [
             b'{"cmd":"ping","id":1e999}\n',
             b'{"cmd":"set","id":2,"q":[' + BIG_INT.encode() + b',0,0,0]}\n',
@@ -443,30 +443,30 @@ def test_overflowing_numbers_get_error_replies_and_the_connection_stays(served):
         assert await c.recv() == {"type": "ok", "cmd": "ping", "devices": [], "id": "alive"}
         assert server.status()["subscribers"] == 0
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_set_with_huge_finite_components_normalizes(served):
+def test_set_with_huge_finite_components_normalizes(unix_server):
     """[1e200, 1e200, 0, 0] is a valid direction (its squared norm overflows, it is not zero)."""
 
     async def body():
-        server = await served.start()
-        c = await served.client()
+        server = await unix_server.start()
+        c = await unix_server.client()
         await c.send({"cmd": "set", "q": [1e200, 1e200, 0, 0], "id": 1})
         reply = await c.recv()
         assert reply["type"] == "orientation"
         assert reply["q"] == pytest.approx([0.5**0.5, 0.5**0.5, 0.0, 0.0])
 
-    served.run(body())
+    unix_server.run(body())
 
 
 @pytest.mark.parametrize("request_", [{"rate": 1e-300}, {"rate": 1e300}, {"devices": []}, {"devices": ["nosuch"]}])
-def test_a_refused_subscribe_changes_nothing(served, request_):
+def test_a_refused_subscribe_changes_nothing(unix_server, request_):
     """The error reply comes alone: no current state, no stream (nothing half applied)."""
 
     async def body():
-        server = await served.start()
-        c = await served.client()
+        server = await unix_server.start()
+        c = await unix_server.client()
         await c.send({"cmd": "subscribe", "id": 1, **request_})
         err = await c.recv()
         assert err["type"] == "error" and err["id"] == 1 and err["error"] in ("bad_request", "unknown_device")
@@ -476,13 +476,13 @@ def test_a_refused_subscribe_changes_nothing(served, request_):
         # The next line is the ping's reply: neither the current state nor the publish was streamed.
         assert (await c.recv())["id"] == 2
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_a_refused_subscribe_keeps_the_previous_subscription(served):
+def test_a_refused_subscribe_keeps_the_previous_subscription(unix_server):
     async def body():
-        server = await served.start(names=("left", "right"))
-        c = await served.subscriber(devices=["left"], id=1)
+        server = await unix_server.start(names=("left", "right"))
+        c = await unix_server.subscriber(devices=["left"], id=1)
         assert [m["device"] for m in c.current] == ["left"]
         await c.send({"cmd": "subscribe", "devices": ["right", "nosuch"], "id": 2})
         assert (await c.recv())["error"] == "unknown_device"
@@ -491,10 +491,10 @@ def test_a_refused_subscribe_keeps_the_previous_subscription(served):
         msg = await c.recv()
         assert msg["device"] == "left" and msg["t"] == 2 / 1e6
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_not_applied(served):
+def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_not_applied(unix_server):
     """A NaN from behind the controller (a bug) must not tear down the transport or half-subscribe."""
 
     class NaNController(TableController):
@@ -502,8 +502,8 @@ def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_no
             return Orientation(t_us=0, device=device, q=(float("nan"), 0.0, 0.0, 1.0))
 
     async def body():
-        server = await served.start(controller=NaNController())
-        c = await served.client()
+        server = await unix_server.start(controller=NaNController())
+        c = await unix_server.client()
         await c.send({"cmd": "get", "id": 1})
         err = await c.recv()
         assert err["error"] == "internal" and err["id"] == 1
@@ -514,30 +514,30 @@ def test_a_reply_that_cannot_be_encoded_is_an_internal_error_and_subscribe_is_no
         await c.send({"cmd": "ping", "id": 3})
         assert (await c.recv())["id"] == 3
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_sessions_use_the_servers_clock(served):
+def test_sessions_use_the_servers_clock(unix_server):
     """The rate limiter compares times of one clock, the injected one."""
     fake = {"now": 0}
 
     async def body():
-        server = await served.start(clock_ns=lambda: fake["now"])
-        c = await served.subscriber(rate=10)  # the next message is due at fake time 0.1 s
+        server = await unix_server.start(clock_ns=lambda: fake["now"])
+        c = await unix_server.subscriber(rate=10)  # the next message is due at fake time 0.1 s
         fake["now"] = 200_000_000  # 0.2 s later on the server's clock
         server.publish(orient(t_us=7))
         # With time.monotonic_ns() in the session, "due" would be hours ahead of the fake clock.
         msg = await c.recv(timeout=2.0)
         assert msg["t"] == 7 / 1e6
 
-    served.run(body())
+    unix_server.run(body())
 
 
-def test_a_read_only_connection_gets_forbidden_for_set_and_reset_and_may_read(served):
+def test_a_read_only_connection_gets_forbidden_for_set_and_reset_and_may_read(unix_server):
     async def body():
-        server = await served.start()
+        server = await unix_server.start()
         server.control_policy = lambda transport: False  # the endpoint lets this peer read only
-        c = await served.client()
+        c = await unix_server.client()
         for cmd in ({"cmd": "set", "q": [0, 1, 0, 0], "id": 1}, {"cmd": "reset", "id": 2}):
             await c.send(cmd)
             reply = await c.recv_until(lambda m: m.get("id") == cmd["id"])
@@ -547,4 +547,4 @@ def test_a_read_only_connection_gets_forbidden_for_set_and_reset_and_may_read(se
         assert got["type"] == "orientation" and got["q"] == [1.0, 0.0, 0.0, 0.0]  # nothing changed
         assert server.counters["forbidden"] == 2
 
-    served.run(body())
+    unix_server.run(body())

@@ -278,7 +278,7 @@ BIG_INT = b"1" + b"0" * 400  # a JSON integer literal beyond the range of a floa
     ],
 )
 def test_out_of_range_numbers_and_edge_cases_are_bad_requests_never_exceptions(line, code, ident):
-    """Structured edge cases the random-bytes property cannot produce (review C1, C2, C14)."""
+    """Structured edge cases the random-bytes property cannot produce."""
     server = wire.ServerConnection()
     events = feed(server, line + b'\n{"cmd":"ping","id":"after"}\n')
     assert len(events) == 2
@@ -344,7 +344,7 @@ def test_set_normalizes_without_overflow_or_underflow():
 
 
 def test_the_serial_and_socket_protocol_versions_have_distinct_names():
-    """Review P3: one name for two protocols let a grep (or an import) mix them up."""
+    """Each protocol's version has its own name, so a grep (or an import) cannot mix them up."""
     from arcball_hid import framing
 
     assert wire.SOCKET_PROTOCOL_VERSION == 1 and framing.SERIAL_PROTOCOL_VERSION == 1
