@@ -1,7 +1,11 @@
 """The ``hid-recorder`` text format (``.hid``): reader and writer, as hid-tools and the Rust hid-recorder use it.
 
-Format summary (``../shared/hid/FORMAT.md`` has the details): one line per
-record, a 2-character tag and a space; ``#`` lines are comments.
+Format summary, as both public implementations write and read it (hid-tools,
+https://gitlab.freedesktop.org/libevdev/hid-tools: ``hidtools/hidraw.py``
+``HidrawDevice.dump``, ``hidtools/cli/record.py`` and ``cli/replay.py``; the Rust
+hid-recorder, https://github.com/hidutils/hid-recorder: ``src/main.rs`` and
+``src/hidrecording.rs``; ``docs/hid.md`` "Recordings" has the details): one
+line per record, a 2-character tag and a space; ``#`` lines are comments.
 
     D: <index>                          device index in a multi-device file
     R: <len> <hex bytes>                report descriptor (may be wrapped over lines)

@@ -2,7 +2,7 @@
 
 Only the pages and usages this package acts on are listed: copied from the HUT,
 names turned into ``UPPER_SNAKE`` (``"AC Pan"`` -> ``AC_PAN``).  The test
-``tests/test_hidspec_usages.py`` checks every value and name here against the
+``tests/hidspec/test_hidspec_usages.py`` checks every value and name here against the
 HUT data that hid-tools ships, so a typo cannot hide.
 
 A *usage* in this package is always the 32-bit extended form

@@ -3,7 +3,7 @@
 Each recipe below is a simulator run.  Its byte stream is committed as
 ``tests/data/serial/NAME.bin`` (a capture: exactly the bytes on the wire) and
 the reader's decoded output as ``NAME.expected``.  The test
-(``tests/test_serial_golden.py``) replays each capture through the real
+(``tests/serial/test_serial_golden.py``) replays each capture through the real
 serial: source over a real pty, decodes every report with the HID decoder,
 and compares the text with the committed file line by line.
 

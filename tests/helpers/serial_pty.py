@@ -1,6 +1,6 @@
 """Test harness: a firmware on a real pty (PtyRunner) read by a real Source (pyserial underneath).
 
-Used by tests/test_serial*.py, tests/test_sim*.py and tests/golden_serial.py.
+Used by tests/serial/ and tests/helpers/golden_serial.py.
 Nothing is faked: the bytes go through the kernel's pty driver, pyserial
 opens and configures the slave, the asyncio loop watches its descriptor.
 """

@@ -215,7 +215,7 @@ def test_host_request_triggers_a_hello_before_the_next_report():
     assert fw.injected["hello_requests"] == 1 and fw.injected["hellos_sent"] == 2
 
 
-# -- faults, accounted exactly (in memory; tests/test_serial_faults.py does it over a pty) ----
+# -- faults, accounted exactly (in memory; tests/serial/test_serial_faults.py does it over a pty) ----
 @pytest.mark.parametrize("fault", FRAME_FAULTS)
 def test_each_frame_fault_is_counted_exactly(fault):
     fw = Firmware(Trackball(), gestures.make("random_walk", 1000, seed=3, duration_s=0.6),

@@ -1,7 +1,7 @@
 """Golden replays (gpsfake-style): committed captures over a real pty through the real reader.
 
 Regenerate after an intended change: ``.venv/bin/python -m tests.golden_serial --regen``
-(see tests/golden_serial.py), then review the diff of tests/data/serial/.
+(see tests/helpers/golden_serial.py), then review the diff of tests/data/serial/.
 """
 
 from __future__ import annotations
