@@ -14,9 +14,10 @@ timeout so the thread sees a disconnect in time; a timeout is "nothing yet".
 Each report is stamped as its transfer completes and queued; ``_read`` hands
 over everything queued since the last one as one list, so when the event loop
 is busy a backlog goes downstream as one batch, with the times the reports
-came.  A USB error (unplugged: ENODEV, EIO, EPIPE) ends the thread; ``_read``
-delivers what was queued before it, then raises SourceGone and ``events()``
-reconnects.
+came (at most MAX_QUEUE of them: past that the oldest go, counted in
+``counters["dropped"]``).  A USB error (unplugged: ENODEV, EIO, EPIPE) ends
+the thread; ``_read`` delivers what was queued before it, then raises
+SourceGone and ``events()`` reconnects.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ HID_CLASS_DESCRIPTOR = 0x21
 GET_DESCRIPTOR = 0x06
 READ_TIMEOUT_MS = 100
 MAX_BATCH = 512  # reports handed over per _read, so one busy device cannot starve the loop
+MAX_QUEUE = 65536  # reports held for a consumer that stopped reading; older ones are dropped (counted)
 
 
 def _usb():
@@ -82,6 +84,7 @@ class UsbSource(Source):
         self._endpoint = None
         self._detached = False
         self._reader: _Reader | None = None
+        self.counters["dropped"] = 0
 
     def _pick_interface(self, dev):
         interfaces = [i for cfg in dev for i in cfg if i.bInterfaceClass == HID_CLASS]
@@ -137,7 +140,7 @@ class UsbSource(Source):
 
     async def _read(self) -> list[RawReport]:
         if self._reader is None:
-            self._reader = _Reader(self._endpoint, asyncio.get_running_loop())
+            self._reader = _Reader(self._endpoint, asyncio.get_running_loop(), self.counters)
         return await self._reader.read(self.url)
 
     async def _disconnect(self) -> None:
@@ -162,10 +165,11 @@ class UsbSource(Source):
 class _Reader:
     """The reader thread of one connection: transfers in, stamped reports queued for ``read``."""
 
-    def __init__(self, endpoint, loop: asyncio.AbstractEventLoop) -> None:
+    def __init__(self, endpoint, loop: asyncio.AbstractEventLoop, counters: dict[str, int]) -> None:
         self._endpoint = endpoint
         self._loop = loop
-        self._queue: deque[RawReport] = deque()
+        self._counters = counters
+        self._queue: deque[RawReport] = deque(maxlen=MAX_QUEUE)
         self._ready = asyncio.Event()
         self._stop = threading.Event()
         self.ended: str | None = None  # why the thread ended: the USB error, or "closed"
@@ -185,6 +189,8 @@ class _Reader:
                 ended = f"read failed ({exc})"
                 break
             if data:
+                if len(self._queue) == MAX_QUEUE:
+                    self._counters["dropped"] += 1  # the append below pushes out the oldest
                 self._queue.append(RawReport(time.monotonic_ns() // 1000, data))
                 self._wake()
         self.ended = ended

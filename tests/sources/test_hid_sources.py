@@ -566,3 +566,36 @@ def test_evdev_without_the_clock_ioctl_stamps_at_the_read_and_says_so(monkeypatc
     hi = time.monotonic_ns() // 1000
     assert lo <= seen[-1].t_us <= hi
     assert source.counters["read_stamped"] == 1
+
+
+def test_usb_reports_queued_past_the_bound_drop_the_oldest_and_are_counted(monkeypatch):
+    """A consumer that stops reading (the loop blocked here on purpose) cannot grow the
+    reader thread's queue without bound: past MAX_QUEUE the oldest reports go, counted."""
+    from arcball_hid.sources import usb as usb_module
+
+    monkeypatch.setattr(usb_module, "MAX_QUEUE", 3)
+    dev = usb_trackball()
+    install_usb(monkeypatch, [dev])
+    packets = [bytes([0, i, 0, 0, 0]) for i in range(1, 6)]
+
+    async def body():
+        source = open_source("usb:047d:1002")
+        async for event in source.events():
+            if isinstance(event, Connected):
+                break
+        task = asyncio.ensure_future(source._read())  # starts the reader thread
+        await asyncio.sleep(0)
+        started = dev.reads
+        dev.queue.extend(packets)
+        deadline = time.monotonic() + 10
+        while dev.reads < started + len(packets) + 1:  # block the loop until all 5 are taken
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        got = await asyncio.wait_for(task, 10)
+        counters = dict(source.counters)
+        await source.close()
+        return got, counters
+
+    got, counters = asyncio.run(asyncio.wait_for(body(), 20))
+    assert [r.data for r in got] == packets[2:]
+    assert counters["dropped"] == 2
