@@ -18,7 +18,9 @@ Rules:
 * Bad input never stops the daemon: a report the decoder cannot use is
   counted there; a device whose descriptor has nothing usable is reported in
   ``status`` (state "unusable") and its reports are ignored; an exception in
-  one device's task is logged and the device restarted after a pause.
+  a stage while it handles a read is logged and that read skipped (counted in
+  the device's ``errors``), one anywhere else in a device's task is logged and
+  the device restarted after a pause.
 * Signals: SIGTERM/SIGINT stop cleanly (state flushed, socket removed,
   ``STOPPING=1``); SIGHUP reloads the config file: devices added, removed or
   changed are started, stopped or restarted (keeping their orientation);
