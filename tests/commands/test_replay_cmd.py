@@ -10,9 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
-from devices import DATA, load_hex
+from devices import DATA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

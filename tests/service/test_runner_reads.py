@@ -16,10 +16,10 @@ import asyncio
 import contextlib
 import dataclasses
 import io
+import json
 import shutil
 import time
 
-import evdev
 import hid
 import pytest
 from devices import ButtonMouse
@@ -103,8 +103,6 @@ async def one_read_arrives(client: LineClient, writes: list[bytes], before: int)
 
 
 def check_one_write(carrying: list[bytes], first_recv: list[bytes]) -> None:
-    import json
-
     assert len(carrying) == 1, f"the read's orientations went out in {len(carrying)} writes"
     messages = [json.loads(line) for line in carrying[0].splitlines()]
     assert [m["seq"] for m in messages] == list(range(1, N + 1))

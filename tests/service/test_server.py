@@ -37,7 +37,7 @@ def orient(device="sim", t_us=1000, q=(1.0, 0.0, 0.0, 0.0), **kw):
 
 def test_hello_and_socket_mode(unix_server):
     async def body():
-        server = await unix_server.start(names=("left", "right"))
+        await unix_server.start(names=("left", "right"))
         hello = (await unix_server.client()).hello
         assert hello["type"] == "hello" and hello["protocol"] == 1
         assert hello["devices"] == ["left", "right"] and hello["q_order"] == "wxyz"
@@ -82,7 +82,7 @@ def test_subscribe_receive_and_filter_by_device(unix_server):
 
 def test_get_set_reset_and_set_validation(unix_server):
     async def body():
-        server = await unix_server.start()
+        await unix_server.start()
         watcher = await unix_server.subscriber()
         c = await unix_server.client()
 
@@ -135,7 +135,7 @@ def test_status_counts_clients_subscribers_and_errors(unix_server):
 
 def test_malformed_line_keeps_connection_and_oversized_closes(unix_server):
     async def body():
-        server = await unix_server.start(max_line_bytes=1024)
+        await unix_server.start(max_line_bytes=1024)
         c = await unix_server.client()
         for junk in (b"{\n", b"[]\n", b'{"cmd":"warp","id":1}\n', b"\xff\n"):
             await c.send(junk)
@@ -450,7 +450,7 @@ def test_set_with_huge_finite_components_normalizes(unix_server):
     """[1e200, 1e200, 0, 0] is a valid direction (its squared norm overflows, it is not zero)."""
 
     async def body():
-        server = await unix_server.start()
+        await unix_server.start()
         c = await unix_server.client()
         await c.send({"cmd": "set", "q": [1e200, 1e200, 0, 0], "id": 1})
         reply = await c.recv()

@@ -17,7 +17,6 @@ import shutil
 import socket
 import time
 
-import evdev
 import hid
 import pytest
 from devices import DATA, load_hex
