@@ -18,6 +18,7 @@ Point = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+_SQRT_EPS = math.sqrt(2.220446049250313e-16)
 
 # Squared lengths in this range are computed without over- or underflow.
 _N2_MIN, _N2_MAX = 1e-280, 1e280
@@ -118,6 +119,8 @@ def euler_xyz(q: Sequence[float]) -> tuple[float, float, float]:
     """Static-axes x, y, z angles in radians (R = Rz(az)·Ry(ay)·Rx(ax))."""
     m = quat_to_matrix(q)
     cy = math.hypot(m[0][0], m[1][0])
-    if cy > 1e-9:
+    # Near gimbal lock the general branch's atan2s lose eps/cy and the lock branch drops
+    # terms of size cy: switching at sqrt(eps) bounds both errors by ~1.5e-8.
+    if cy > _SQRT_EPS:
         return (math.atan2(m[2][1], m[2][2]), math.atan2(-m[2][0], cy), math.atan2(m[1][0], m[0][0]))
     return (math.atan2(-m[1][2], m[1][1]), math.atan2(-m[2][0], cy), 0.0)  # gimbal lock: put it all in x

@@ -4,6 +4,7 @@ Tiers (see pyproject's markers): the default run is pure and fast; ``-m hw``
 needs real HID hardware; ``-m soak`` runs long fuzz and soak loops.
 """
 
+import asyncio
 import os
 from pathlib import Path
 
@@ -18,6 +19,18 @@ settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True
 settings.load_profile("ci" if os.environ.get("CI") else "default")
 
 DATA = Path(__file__).parent / "data"
+
+# The daemon runs on the standard loop or uvloop (arcball_hid/service/loop.py).  The tests
+# run on the standard one; ARCBALL_HID_TEST_LOOP=uvloop runs them on uvloop instead: the
+# in-process daemons and servers through the policy, the daemon subprocesses of
+# helpers.daemon through --event-loop.  .ci/run runs tests/service both ways.
+TEST_LOOP = os.environ.get("ARCBALL_HID_TEST_LOOP", "asyncio")
+if TEST_LOOP == "uvloop":
+    import uvloop
+
+    asyncio.set_event_loop_policy(uvloop.EventLoopPolicy())
+elif TEST_LOOP != "asyncio":
+    raise pytest.UsageError(f"ARCBALL_HID_TEST_LOOP={TEST_LOOP!r}: expected asyncio or uvloop")
 
 
 @pytest.fixture

@@ -37,9 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stderr log format (default: logfmt key=value)")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default=None,
                         help="overrides the config's daemon.log_level")
+    parser.add_argument("--event-loop", choices=("auto", "asyncio", "uvloop"), default=None,
+                        help="overrides the config's daemon.event_loop (auto: uvloop when installed)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from arcball_hid.service import loop
     from arcball_hid.service.daemon import Options, resolve_config, run_daemon
     from arcball_hid.service.logs import setup_logging
 
@@ -77,4 +80,5 @@ def run(args: argparse.Namespace) -> int:
             await show()
 
     use_companion = args.show or args.duration > 0
-    return asyncio.run(run_daemon(config, options, companion=companion if use_companion else None))
+    return loop.run(run_daemon(config, options, companion=companion if use_companion else None),
+                    args.event_loop or config.daemon.event_loop)

@@ -92,6 +92,8 @@ class DaemonConfig:
     max_line_bytes: int = setting(65536, "longest client line accepted before the connection is closed",
                                    min=64, max=1 << 24)
     log_level: str = setting("info", "stderr log level", choices=LOG_LEVELS)
+    event_loop: str = setting("auto", "asyncio event loop: auto = uvloop when installed, else the standard one; "
+                              "asyncio; uvloop", choices=("auto", "asyncio", "uvloop"))
     profile_dirs: tuple[str, ...] = setting((), "extra directories searched for profiles before the built-in ones")
 
     def __post_init__(self) -> None:

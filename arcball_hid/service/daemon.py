@@ -47,6 +47,7 @@ from arcball_hid.paths import default_config_path, default_socket_path, default_
 from arcball_hid.quaternion import IDENTITY
 from arcball_hid.reports import Orientation
 from arcball_hid.service import systemd
+from arcball_hid.service.loop import loop_name
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
 from arcball_hid.service.server import Server
 from arcball_hid.service.state import StateFile
@@ -134,7 +135,7 @@ class Daemon:
         self.outputs: list[Output] = []
         self._stop = asyncio.Event()
         self._state_task: asyncio.Task[None] | None = None
-        self._state_wake = asyncio.Event()  # ends the state loop's wait early (stop)
+        self._state_wake = asyncio.Event()  # a change to write, or stop(): the state loop looks again
         self._state_stopping = False
         self._reload_task: asyncio.Task[None] | None = None
         self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
@@ -169,7 +170,10 @@ class Daemon:
         for output in self.outputs:
             output.offer(batch)
         last = batch[-1]
-        self.state.update(last.device, last.q)
+        state = self.state
+        state.update(last.device, last.q)
+        if state.dirty and not self._state_wake.is_set():
+            self._state_wake.set()
 
     def add_output(self, output: Output) -> None:
         """Publish to ``output`` too (started now if the daemon runs, else by ``start``)."""
@@ -180,6 +184,7 @@ class Daemon:
     def status(self) -> dict[str, Any]:
         return {
             "pid": os.getpid(),
+            "event_loop": loop_name(asyncio.get_running_loop()),
             "config": self.config.path,
             "state_file": str(self.state.path),
             "state": dict(self.state.counters),
@@ -219,8 +224,9 @@ class Daemon:
         gc.collect()
         gc.freeze()
         log.info(
-            "started version=%s pid=%d socket=%s devices=%s",
-            __version__, os.getpid(), ",".join(self.server.addresses), ",".join(self.devices),
+            "started version=%s pid=%d loop=%s socket=%s devices=%s",
+            __version__, os.getpid(), loop_name(asyncio.get_running_loop()), ",".join(self.server.addresses),
+            ",".join(self.devices),
         )
         systemd.notify(f"READY=1\nSTATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
@@ -317,6 +323,7 @@ class Daemon:
             if name not in fresh or fresh[name] != old.get(name):
                 runner = self.devices.pop(name)
                 self.state.update(name, runner.orientation.q)
+                self._state_wake.set()
                 await runner.stop()
         for name, dev in fresh.items():
             if name not in self.devices:
@@ -326,28 +333,30 @@ class Daemon:
         systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
     async def _state_loop(self) -> None:
-        """Write the state file every interval while it changed, until ``stop()`` sets the flag.
+        """Write the state file at most every interval while it changes, until ``stop()``.
 
-        Never cancelled: ``stop()`` wakes it and awaits it, so a write in flight
-        finishes before the final flush.
+        Sleeps until there is something to write (``_state_wake`` is set by a change and
+        by ``stop``), so an idle daemon does not wake for it.  Never cancelled: ``stop()``
+        wakes it and awaits it, so a write in flight finishes before the final flush.
         """
         loop = asyncio.get_running_loop()
-        interval = self.state.interval_ns / 1e9
+        state, wake = self.state, self._state_wake
         while not self._state_stopping:
-            timer = loop.call_later(interval, self._state_wake.set)
-            try:
-                await self._state_wake.wait()
-            finally:
-                timer.cancel()
-            self._state_wake.clear()
-            if self._state_stopping:
-                return
             now = time.monotonic_ns()
-            if self.state.due(now):
-                data = self.state.snapshot()
-                # fsync may take milliseconds: never on the loop the devices run on.
-                await asyncio.to_thread(self.state.write, data)
-                self.state.written(now)
+            if not state.dirty or not state.due(now):
+                delay = state.ns_until_due(now) if state.dirty else None
+                timer = loop.call_later(delay / 1e9, wake.set) if delay is not None else None
+                try:
+                    await wake.wait()
+                finally:
+                    if timer is not None:
+                        timer.cancel()
+                wake.clear()
+                continue
+            data = state.snapshot()
+            # fsync may take milliseconds: never on the loop the devices run on.
+            await asyncio.to_thread(state.write, data)
+            state.written(now)
 
 
 async def run_daemon(

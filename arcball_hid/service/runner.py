@@ -67,6 +67,7 @@ class DeviceRunner:
         self._last_host_ns = time.monotonic_ns()
         self._lost_seen = 0
         self._stopping = False
+        self._active = asyncio.Event()  # set by every read: wakes a tick loop that went quiet
 
     # -- lifecycle --------------------------------------------------------------
     def start(self) -> None:
@@ -179,6 +180,7 @@ class DeviceRunner:
         """The hot path, once per device read: decode and feed each report, publish all at once."""
         counters = self.counters
         counters["reports"] += len(raws)
+        self._active.set()
         self._last_t_us = raws[-1].t_us
         self._last_host_ns = time.monotonic_ns()
         pipeline, decoder = self.pipeline, self.decoder
@@ -219,27 +221,35 @@ class DeviceRunner:
         return int(self.source.counters.get("lost", 0)) if self.source is not None else 0
 
     async def _tick_loop(self) -> None:
-        # Can the estimated device time run ahead of reports that are already readable?
-        # Checked, and no (not beyond the loop's own work since its last select):
-        # * A long stall (device silent, or this process not scheduled): when the loop
-        #   wakes, one select sees both the readable port and the overdue timer; reader
-        #   callbacks run before timers in that iteration, so the backlog is read (and
-        #   _last_t_us/_last_host_ns moved to its newest report) before this task resumes.
-        #   A backlog over one read (64 KiB) leaves reports stamped after _last_t_us,
-        #   and the estimate is then only microseconds past it.
-        # * A reconnect: until the new connection's first report the estimate is in the
-        #   old connection's time base, but the pipeline is new and has nothing due
-        #   (reports queued before Connected are fed in _on_connected, before any tick).
-        # A report that arrives during the loop's own work is read right after this tick;
-        # Pipeline.feed takes a report stamped before a tick as a new sample.  Only a
-        # report held up in transit longer than rest_ms (a port stall) can arrive after a
-        # tick ended its drag: it was not readable, and no estimate made here can wait for it.
+        """Publish what falls due with no report coming (a rested drag's end, the filter's
+        settle snap), and go quiet once nothing more can fall due.
+
+        * No tick while the source has bytes it has not read (``has_unread``): the
+          estimated device time must not run ahead of reports sitting unread, on any
+          event loop (uvloop runs overdue timers before I/O callbacks); the read comes
+          first and the next tick after it.
+        * Everything that falls due does so within ``quiet_us`` of the last report (the
+          clutch's rest, the filter's settle time).  Past that the loop waits for the
+          next read instead of waking 50 times a second on an idle device.
+        * A report held up in transit longer than rest_ms (a port stall) can still arrive
+          after a tick ended its drag: it was not readable, and no estimate can wait for it.
+        """
         while True:
             await asyncio.sleep(TICK_INTERVAL_S)
-            if self.pipeline is not None:
-                o = self.pipeline.tick(self.device_time_us())
-                if o is not None:
-                    self._publish(o)
+            if self.source is not None and self.source.has_unread():
+                continue
+            pipeline = self.pipeline
+            if pipeline is None:
+                continue
+            now = self.device_time_us()
+            o = pipeline.tick(now)
+            if o is not None:
+                self._publish(o)
+            settings = pipeline.settings
+            quiet_us = 1000 * max(settings.drag.rest_ms, settings.filter.settle_ms) + 2_000_000 * TICK_INTERVAL_S
+            if now - self._last_t_us > quiet_us:
+                self._active.clear()
+                await self._active.wait()
 
     def device_time_us(self) -> int:
         """Now, in the device's time base: its last report time plus host time since."""

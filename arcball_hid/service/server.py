@@ -107,8 +107,9 @@ class ClientSession(asyncio.Protocol):
 
     # -- asyncio.Protocol -------------------------------------------------------
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
+        # Duck-typed: uvloop's transports implement asyncio.Transport's methods without
+        # deriving from it.
+        self.transport = transport  # type: ignore[assignment]
         transport.set_write_buffer_limits(high=self.server.high_water)
         peer = transport.get_extra_info("peername")
         self.peer = str(peer) if peer else "unix"

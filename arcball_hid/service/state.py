@@ -137,6 +137,12 @@ class StateFile:
             return False
         return self._last_write_ns is None or now_ns - self._last_write_ns >= self.interval_ns
 
+    def ns_until_due(self, now_ns: int) -> int:
+        """How long until the interval since the last write is over (0: now)."""
+        if self._last_write_ns is None:
+            return 0
+        return max(0, self.interval_ns - (now_ns - self._last_write_ns))
+
     def snapshot(self) -> bytes:
         """The bytes to write now; clears ``dirty`` (a later update sets it again)."""
         self.dirty = False

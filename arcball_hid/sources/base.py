@@ -140,6 +140,16 @@ class Source(abc.ABC):
         """
         return False
 
+    def has_unread(self) -> bool:
+        """True when the device has sent bytes the source has not read yet (push backends).
+
+        The daemon skips a tick while this holds, so a tick never runs ahead of
+        reports that are readable but not yet read: event loops differ in whether
+        timers or I/O callbacks run first in one iteration (uvloop runs timers
+        first).  This default (pulling backends) says False.
+        """
+        return False
+
     async def close(self) -> None:
         self._closed = True
         if self.connected:

@@ -30,6 +30,7 @@ import asyncio
 import contextlib
 import os
 import re
+import select
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -285,6 +286,12 @@ class _HidapiSource(Source):
             return False
         self._reader.deliver_to(sink)
         return True
+
+    def has_unread(self) -> bool:
+        if self._reader is None or self._reader.sink is None or self._reader.gone is not None:
+            return False
+        readable, _, _ = select.select([self._reader.fd], [], [], 0)
+        return bool(readable)
 
     async def _read(self) -> list[RawReport]:
         if self._reader is not None:

@@ -41,6 +41,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import select
 import time
 from collections import deque
 from collections.abc import Callable
@@ -195,6 +196,12 @@ class SerialSource(Source):
             # A full output buffer only delays the request; a dead port shows up on read.
             if "timeout" not in str(exc).lower():
                 self._mark_gone(f"write failed: {exc}")
+
+    def has_unread(self) -> bool:
+        if self._sink is None or self._port is None:
+            return False
+        readable, _, _ = select.select([self._fd], [], [], 0)
+        return bool(readable)
 
     def _on_readable(self) -> None:
         """add_reader callback: read what is there (never blocks), decode, then push or queue."""

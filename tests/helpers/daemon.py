@@ -62,7 +62,8 @@ class DaemonProcess:
         with open(self.log, "wb") as log:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "arcball_hid", "run", "--socket", str(self.socket),
-                 "--state", str(self.state), *self.args],
+                 "--state", str(self.state),
+                 "--event-loop", os.environ.get("ARCBALL_HID_TEST_LOOP", "asyncio"), *self.args],
                 stdout=log, stderr=subprocess.STDOUT, env=env, cwd=str(ROOT),
             )
         if wait:
