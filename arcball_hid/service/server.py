@@ -98,7 +98,7 @@ class ClientSession(asyncio.Protocol):
         self.all_devices = False
         self.min_interval_ns = 0
         self.next_ok_ns: dict[str, int] = {}
-        self.pending: dict[str, bytes] = {}  # conflated: latest line per device, waiting to be sent
+        self.pending: dict[str, Numbered] = {}  # conflated: latest update per device, waiting to be sent
         self.queue: list[bytes] = []  # lines (or runs of lines) for the next write
         self.queued_bytes = 0
         self.queued_lines = 0
@@ -242,15 +242,19 @@ class ClientSession(asyncio.Protocol):
         subscribed = self.subscribed
         return subscribed is not None and (self.all_devices or device in subscribed)
 
-    def offer(self, device: str, line: bytes, now_ns: int) -> bool:
-        """Take one broadcast line.  Returns True when it was queued for the next write."""
+    def offer(self, device: str, update: Numbered, now_ns: int) -> bool:
+        """Take one broadcast update.  Returns True when it was queued for the next write.
+
+        Held updates stay unencoded: a rate-limited or paused subscriber takes one in
+        many, and only that one is encoded (``Numbered.line``)."""
         if self.min_interval_ns and now_ns < self.next_ok_ns.get(device, 0):
-            self._hold(device, line)
+            self._hold(device, update)
             self._arm_timer(self.next_ok_ns[device] - now_ns)
             return False
         if self.paused:
-            self._hold(device, line)
+            self._hold(device, update)
             return False
+        line = update.line()
         self.queue.append(line)
         self.queued_bytes += len(line)
         self.queued_lines += 1
@@ -260,7 +264,7 @@ class ClientSession(asyncio.Protocol):
             self.flush()  # may call pause_writing: the rest of the batch is then conflated
         return True
 
-    def offer_runs(self, runs: Sequence[tuple[bytes, int, int]], items: Sequence[tuple[str, bytes]]) -> None:
+    def offer_runs(self, runs: Sequence[tuple[bytes, int, int]], items: Sequence[tuple[str, Numbered]]) -> None:
         """``offer`` of every item, for a full-rate session that is not paused and wants every
         device in ``items``.  ``runs`` are the same lines joined into pieces of about
         BATCH_WRITE_BYTES, (bytes, first item, item after the last), built once for all such
@@ -280,11 +284,11 @@ class ClientSession(asyncio.Protocol):
                         self._hold(device, line)
                     return
 
-    def _hold(self, device: str, line: bytes) -> None:
+    def _hold(self, device: str, update: Numbered) -> None:
         if device in self.pending:
             self.counters["conflated"] += 1
             self.server.counters["conflated"] += 1
-        self.pending[device] = line
+        self.pending[device] = update
 
     def _arm_timer(self, delay_ns: int) -> None:
         if self._timer is None and self.transport is not None:
@@ -307,7 +311,7 @@ class ClientSession(asyncio.Protocol):
             if self.min_interval_ns and now < next_ok:
                 self._arm_timer(next_ok - now)
                 continue
-            self.queue.append(self.pending.pop(device))
+            self.queue.append(self.pending.pop(device).line())
             self.queued_lines += 1
             if self.min_interval_ns:
                 self.next_ok_ns[device] = now + self.min_interval_ns
@@ -326,18 +330,40 @@ class ClientSession(asyncio.Protocol):
             self.transport.write(data)
 
 
-def _runs(items: Sequence[tuple[str, bytes]]) -> list[tuple[bytes, int, int]]:
+class Numbered:
+    """One published orientation and its seq, encoded on first use and then kept.
+
+    A subscriber at 60 Hz takes one update in sixteen of a 1 kHz device, and a
+    paused one only the newest: encoding every update up front would mostly be
+    work for nobody.  Every subscriber that takes it gets the same bytes."""
+
+    __slots__ = ("orientation", "seq", "_line")
+
+    def __init__(self, orientation: Orientation, seq: int) -> None:
+        self.orientation = orientation
+        self.seq = seq
+        self._line: bytes | None = None
+
+    def line(self) -> bytes:
+        line = self._line
+        if line is None:
+            line = self._line = wire.encode_orientation(self.orientation, self.seq)
+        return line
+
+
+def _runs(items: Sequence[tuple[str, Numbered]]) -> list[tuple[bytes, int, int]]:
     """The lines of ``items`` joined into pieces of at least BATCH_WRITE_BYTES (the last may be
     shorter): (bytes, index of its first item, index after its last)."""
+    lines = [update.line() for _, update in items]
     runs = []
     first = size = 0
-    for i, (_, line) in enumerate(items):
+    for i, line in enumerate(lines):
         size += len(line)
         if size >= BATCH_WRITE_BYTES:
-            runs.append((b"".join(line for _, line in items[first:i + 1]), first, i + 1))
+            runs.append((b"".join(lines[first:i + 1]), first, i + 1))
             first, size = i + 1, 0
-    if first < len(items):
-        runs.append((b"".join(line for _, line in items[first:]), first, len(items)))
+    if first < len(lines):
+        runs.append((b"".join(lines[first:]), first, len(lines)))
     return runs
 
 
@@ -494,7 +520,7 @@ class Server:
         if len(orientations) == 1:  # the usual read at 1 kHz: the plain path is the cheaper one
             self._offer(orientations[0])
         elif orientations:
-            items = [(o.device, self._number(o)) for o in orientations]
+            items = [(o.device, self._number(o)) for o in orientations]  # encoded on first use
             now = self._clock_ns()
             devices = {device for device, _ in items}
             runs: list[tuple[bytes, int, int]] | None = None
@@ -515,22 +541,22 @@ class Server:
                         dirty.add(session)
         self._flush_all()
 
-    def _number(self, orientation: Orientation) -> bytes:
-        """Number one orientation (per device) and encode it, once for every subscriber."""
+    def _number(self, orientation: Orientation) -> Numbered:
+        """Number one orientation (per device); it is encoded once, when a subscriber first takes it."""
         device = orientation.device
         seq = self.seq.get(device, 0) + 1
         self.seq[device] = seq
         self.counters["published"] += 1
-        return wire.encode_orientation(orientation, seq)
+        return Numbered(orientation, seq)
 
     def _offer(self, orientation: Orientation) -> int:
-        """Number, encode and offer one orientation to each subscriber."""
-        line = self._number(orientation)
+        """Number one orientation and offer it to each subscriber."""
+        update = self._number(orientation)
         device = orientation.device
         now = self._clock_ns()
         dirty = self._dirty
         for session in self.sessions:
-            if session.wants(device) and session.offer(device, line, now):
+            if session.wants(device) and session.offer(device, update, now):
                 dirty.add(session)
         return self.seq[device]
 
@@ -549,7 +575,7 @@ class Server:
         worst = 0
         for s in self.sessions:
             size = s.transport.get_write_buffer_size() if s.transport is not None else 0
-            worst = max(worst, size + sum(len(line) for line in s.pending.values()))
+            worst = max(worst, size + sum(len(update.line()) for update in s.pending.values()))
         return worst
 
     def status(self) -> dict[str, Any]:

@@ -7,6 +7,7 @@ smallest real ``Controller``; the full daemon is tested in test_daemon*.py.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import socket
@@ -339,16 +340,65 @@ def test_a_batch_reaches_full_rate_choosy_and_rate_limited_subscribers_alike(tmp
 
 
 def test_runs_join_lines_into_write_sized_pieces():
-    from arcball_hid.service.server import _runs
+    from arcball_hid.service.server import Numbered, _runs
 
-    items = [("a", bytes([65 + i % 26]) * (700 + i)) for i in range(40)]
+    def encoded(line: bytes) -> Numbered:
+        update = Numbered(orient(), 1)
+        update._line = line  # lines of chosen lengths: the joining is what is tested here
+        return update
+
+    lines = [bytes([65 + i % 26]) * (700 + i) for i in range(40)]
+    items = [("a", encoded(line)) for line in lines]
     runs = _runs(items)
-    assert b"".join(r for r, _, _ in runs) == b"".join(line for _, line in items)
+    assert b"".join(r for r, _, _ in runs) == b"".join(lines)
     assert [first for _, first, _ in runs] == [0] + [after for _, _, after in runs[:-1]]
     assert runs[-1][2] == len(items)
     for run_bytes, first, after in runs[:-1]:
-        assert len(run_bytes) >= BATCH_WRITE_BYTES > len(run_bytes) - len(items[after - 1][1])
-    assert _runs([("a", b"x\n")]) == [(b"x\n", 0, 1)]
+        assert len(run_bytes) >= BATCH_WRITE_BYTES > len(run_bytes) - len(lines[after - 1])
+    assert _runs([("a", encoded(b"x\n"))]) == [(b"x\n", 0, 1)]
+
+
+def test_updates_are_encoded_only_when_taken_and_a_slow_rate_sees_what_full_rate_saw(tmp_path, monkeypatch):
+    """Work only for what someone takes: with only a 50 Hz subscriber, 1000 updates cost
+    one encoding per line it gets, not 1000; and each line is the update published under
+    its seq."""
+    from arcball_hid.service import server as server_module
+
+    calls = []
+    real = wire.encode_orientation
+    monkeypatch.setattr(server_module.wire, "encode_orientation",
+                        lambda o, seq: calls.append(seq) or real(o, seq))
+    clock = [0]
+
+    async def body():
+        server = await start(tmp_path, clock_ns=lambda: clock[0])
+        slow = await LineClient.open(sock_path(tmp_path))
+        await slow.recv()
+        await slow.send({"cmd": "subscribe", "rate": 50})
+        await slow.recv()
+        await slow.recv()  # the current state
+        calls.clear()
+        for i in range(1000):  # 1 kHz for one second of the server's clock
+            clock[0] = i * 1_000_000
+            server.publish_batch([orient(t_us=i, q=(1.0, 0.0, 0.0, 0.0))])
+            if i % 100 == 0:
+                await asyncio.sleep(0)
+        clock[0] += 1_000_000_000  # the rate limit's interval is over: the held newest goes out
+        slow_lines = []
+        with contextlib.suppress(asyncio.TimeoutError):  # drained: the test goes on
+            while True:
+                slow_lines.append(await slow.recv(timeout=0.2))
+        await slow.close()
+        await server.close()
+        return slow_lines, len(calls)
+
+    slow_lines, encodings = run(body())
+    assert 40 <= len(slow_lines) <= 55 and encodings == len(slow_lines)
+    seqs = [m["seq"] for m in slow_lines]
+    assert seqs == sorted(seqs) and seqs[-1] == 1000  # the newest is never lost
+    # Each is the very update a full-rate subscriber got under that seq (update i, t = i us).
+    for m in slow_lines:
+        assert m["t"] == (m["seq"] - 1) / 1e6
 
 
 def test_rate_limited_subscriber_gets_latest_at_most_rate(tmp_path):
