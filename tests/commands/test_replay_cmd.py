@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -159,7 +160,15 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     master, slave = os.openpty()
     with open(slave, "w") as tty:
         replay(big, io.StringIO(), tty, final=True)
-    bar = os.read(master, 4096).decode()
+    # All of it: under load the bar redraws more often, and one read of 4 KiB may end
+    # before the final "N/N" (the pty holds what was written, up to its buffer).
+    os.set_blocking(master, False)
+    chunks = []
+    # Drained: EAGAIN, or EIO once the slave side is closed (Linux ptys) - the goal either way.
+    with contextlib.suppress(OSError):
+        while chunk := os.read(master, 65536):
+            chunks.append(chunk)
+    bar = b"".join(chunks).decode()
     os.close(master)
     assert f"{CHUNK + 10}/{CHUNK + 10}" in bar
     err = io.StringIO()
