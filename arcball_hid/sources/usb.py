@@ -143,6 +143,12 @@ class UsbSource(Source):
             self._reader = _Reader(self._endpoint, asyncio.get_running_loop(), self.counters)
         return await self._reader.read(self.url)
 
+    def has_unread(self) -> bool:
+        """Reports the reader thread has taken from the device and ``_read`` not yet handed
+        over (the daemon holds its ticks back for them)."""
+        reader = self._reader
+        return reader is not None and reader.pending()
+
     async def _disconnect(self) -> None:
         usb = _usb()
         reader, self._reader = self._reader, None
@@ -214,6 +220,9 @@ class _Reader:
             # above and the clear: whatever the thread does meanwhile wakes the wait below.
             self._ready.clear()
             await self._ready.wait()
+
+    def pending(self) -> bool:
+        return bool(self._queue)
 
     def stop(self) -> None:
         """Blocking: ask the thread to end and wait for it (within one read timeout)."""

@@ -54,17 +54,18 @@ class Served:
         if self.server is not None:
             await self.server.close()
 
-    def run(self, coro, timeout: float = 20.0) -> None:
-        """Run the test's body with an overall bound, then close every client and the server."""
+    def run(self, coro, timeout: float = 20.0) -> Any:
+        """Run the test's body with an overall bound, then close every client and the server.
+        Returns what the body returned."""
 
-        async def main() -> None:
+        async def main() -> Any:
             try:
-                await asyncio.wait_for(coro, timeout)
+                return await asyncio.wait_for(coro, timeout)
             finally:
                 with contextlib.suppress(OSError):  # a test may have closed them itself
                     await self.close()
 
-        asyncio.run(main())
+        return asyncio.run(main())
 
 
 @pytest.fixture

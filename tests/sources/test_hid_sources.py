@@ -590,7 +590,9 @@ def test_usb_reports_queued_past_the_bound_drop_the_oldest_and_are_counted(monke
         while dev.reads < started + len(packets) + 1:  # block the loop until all 5 are taken
             assert time.monotonic() < deadline
             time.sleep(0.001)
+        unread = source.has_unread()  # taken by the thread, not yet handed over: ticks wait
         got = await asyncio.wait_for(task, 10)
+        assert unread and not source.has_unread()
         counters = dict(source.counters)
         await source.close()
         return got, counters
