@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--socket", metavar="PATH", default="", help="Unix socket path (overrides the config)")
     parser.add_argument("--state", metavar="FILE", default="", help="state file (overrides the config)")
     parser.add_argument("--tcp", metavar="HOST:PORT", default="", help="also listen on TCP (loopback)")
+    parser.add_argument("--output", action="append", default=[], metavar="URL",
+                        help="also publish to this output (mqtt://, mqtts://, osc://, opentrack://; repeatable; "
+                        "added to the config's [[output]] tables; see docs/outputs.md)")
     parser.add_argument("--show", action="store_true", help="also print the live orientation stream")
     parser.add_argument("--show-rate", type=float, default=10.0, metavar="HZ",
                         help="messages per second per device printed by --show (default: 10)")
@@ -49,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         socket=args.socket,
         state_file=args.state,
         tcp=args.tcp,
+        outputs=tuple(args.output),
     )
     config = resolve_config(options)  # ConfigError -> exit 2 (cli.main)
     setup_logging(args.log_level or config.daemon.log_level, args.log_format)

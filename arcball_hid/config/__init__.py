@@ -12,11 +12,13 @@ from arcball_hid.config.loader import (
     DEFAULT_CONFIG,
     DEVICE_KEYS,
     LOG_LEVELS,
+    OUTPUT_KEYS,
     PROFILE_KEYS,
     TOP_KEYS,
     Config,
     DaemonConfig,
     DeviceConfig,
+    OutputConfig,
     config_from_dict,
     find_profile,
     load_config,
@@ -38,7 +40,7 @@ from arcball_hid.pointer.settings import (
 )
 
 __all__ = [
-    "BUILTIN_PROFILE_DIR", "CONFIG_DIR", "DEFAULT_CONFIG", "DEVICE_KEYS", "LOG_LEVELS", "PROFILE_KEYS",
+    "BUILTIN_PROFILE_DIR", "CONFIG_DIR", "DEFAULT_CONFIG", "DEVICE_KEYS", "LOG_LEVELS", "OUTPUT_KEYS", "OutputConfig", "PROFILE_KEYS",
     "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "config_from_dict", "find_profile", "load_config",
     "load_profile", "profile_dirs", "read_matches", "read_profile_file", "settings_docs",
     "AXIS_SETS", "DRAG_MODES", "ENCODER_FRAMES", "ConstraintSettings", "DragSettings", "EncoderSettings",

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from arcball_hid.errors import ConfigError, SourceError
+from arcball_hid.errors import ConfigError, OutputError, SourceError
 from arcball_hid.paths import parse_hostport
 from arcball_hid.config import quirks
 from arcball_hid.pointer.settings import (
@@ -50,6 +50,7 @@ from arcball_hid.pointer.settings import (
 )
 from arcball_hid.reports import DeviceInfo
 from arcball_hid.sources import open_source
+from arcball_hid.outputs import SCHEMES as OUTPUT_SCHEMES, open_output
 
 
 def _shipped_config_dir() -> Path:
@@ -137,12 +138,21 @@ class DeviceConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class OutputConfig:
+    """One ``[[output]]`` (or ``run --output URL``): a publisher of the stream (``arcball_hid.outputs``)."""
+
+    url: str
+    name: str = ""
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole configuration file."""
 
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
     devices: tuple[DeviceConfig, ...] = ()
     path: str = field(default="", compare=False)
+    outputs: tuple[OutputConfig, ...] = ()
 
 
 # ---------------------------------------------------------------- the checked parser
@@ -336,8 +346,9 @@ def load_profile(name: str, extra: tuple[str, ...] = ()) -> PointerSettings:
 
 # ---------------------------------------------------------------- the entry point
 
-TOP_KEYS = ("daemon", "device")
+TOP_KEYS = ("daemon", "device", "output")
 DEVICE_KEYS = ("name", "url", "profile")
+OUTPUT_KEYS = ("url", "name")
 
 
 def load_config(path: str | os.PathLike[str] | None = None) -> Config:
@@ -360,6 +371,45 @@ def _check_url(url: str, path: str, key: str) -> None:
         open_source(url)
     except SourceError as exc:
         raise ConfigError(str(exc), path=path, key=key) from None
+
+
+def check_output_url(url: str, name: str, path: str, key: str) -> OutputConfig:
+    """A malformed output URL is a config error (exit 2): build the output (which parses
+    the URL, reads the files it names and connects to nothing) and discard it."""
+    try:
+        open_output(url, name=name)
+    except OutputError as exc:
+        raise ConfigError(f"{exc} (output URLs: {', '.join(f'{s}://...' for s in OUTPUT_SCHEMES)}; "
+                          "see docs/outputs.md)", path=path, key=key) from None
+    return OutputConfig(url=url, name=name)
+
+
+def outputs_from_tables(tables: Any, path: str) -> tuple[OutputConfig, ...]:
+    """The ``[[output]]`` tables: ``url`` (required) and ``name`` (optional, unique)."""
+    if not isinstance(tables, list):
+        raise ConfigError("expected [[output]] tables", path=path, key="output")
+    outputs: list[OutputConfig] = []
+    for i, table in enumerate(tables):
+        where = f"output[{i}]"
+        if not isinstance(table, dict):
+            raise ConfigError("expected a table", path=path, key=where)
+        unknown = sorted(set(table) - set(OUTPUT_KEYS))
+        if unknown:
+            raise ConfigError(f"unknown key (allowed: {', '.join(OUTPUT_KEYS)})", path=path,
+                              key=f"{where}.{unknown[0]}")
+        for key in OUTPUT_KEYS:
+            if key in table and (not isinstance(table[key], str) or not table[key]):
+                raise ConfigError(f"got {table[key]!r}, expected a non-empty string", path=path, key=f"{where}.{key}")
+        if "url" not in table:
+            raise ConfigError("missing key (expected an output URL such as \"mqtt://broker/arcball\", "
+                              "\"osc://127.0.0.1:9000\" or \"opentrack://127.0.0.1:4242\")",
+                              path=path, key=f"{where}.url")
+        name = table.get("name", "")
+        if name and any(o.name == name for o in outputs):
+            raise ConfigError(f"duplicate output name {name!r} (names must be unique)", path=path,
+                              key=f"{where}.name")
+        outputs.append(check_output_url(table["url"], name, path, f"{where}.url"))
+    return tuple(outputs)
 
 
 def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
@@ -414,7 +464,8 @@ def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
         devices.append(DeviceConfig(name=name, url=ident["url"], profile=profile, pointer=pointer,
                                     overrides=table, source_path=path, index=i,
                                     profile_dirs=daemon.profile_dirs))
-    return Config(daemon=daemon, devices=tuple(devices), path=path)
+    outputs = outputs_from_tables(data.get("output", []), path)
+    return Config(daemon=daemon, devices=tuple(devices), path=path, outputs=outputs)
 
 
 def settings_docs(cls: type = PointerSettings, prefix: str = "") -> list[tuple[str, str, Any, str]]:

@@ -14,10 +14,15 @@ import importlib
 from urllib.parse import urlsplit
 
 from arcball_hid.errors import OutputError
-from arcball_hid.outputs.base import Output
+from arcball_hid.outputs.base import Output, redact
 
 # scheme -> module under arcball_hid.outputs that exports ``Output`` subclass ``OUTPUT``.
-SCHEMES: dict[str, str] = {}
+SCHEMES: dict[str, str] = {
+    "mqtt": "mqtt",
+    "mqtts": "mqtts",
+    "osc": "osc",
+    "opentrack": "opentrack",
+}
 
 
 def open_output(url: str, *, name: str = "") -> Output:
@@ -26,9 +31,9 @@ def open_output(url: str, *, name: str = "") -> Output:
     module_name = SCHEMES.get(scheme)
     if module_name is None:
         known = ", ".join(f"{s}://" for s in SCHEMES) or "none yet"
-        raise OutputError(f"{url!r}: unknown output scheme {scheme!r} (known: {known})")
+        raise OutputError(f"{redact(url)!r}: unknown output scheme {scheme!r} (known: {known})")
     try:
         module = importlib.import_module(f"arcball_hid.outputs.{module_name}")
     except ModuleNotFoundError as exc:
-        raise OutputError(f"{url!r}: the {scheme}:// output is not available ({exc})") from None
+        raise OutputError(f"{redact(url)!r}: the {scheme}:// output is not available ({exc})") from None
     return module.OUTPUT(url, name=name)

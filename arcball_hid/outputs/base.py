@@ -19,8 +19,20 @@ Rules of this module (as ``sources.base`` is for the input side):
   ``OutputUnavailable`` when it went away), ``_close``.  The loop here owns the
   policy: reopen with backoff, count errors, and log once per change of state
   (``connected`` / not), never once per message.
-* Counters are plain ints in ``self.counters`` (sent, conflated, errors);
-  ``status()`` is what the daemon's status shows.
+* Datagram outputs (``DATAGRAM = True``: OSC, OpenTrack) have no connection
+  to lose: a refused send (ECONNREFUSED from an ICMP port-unreachable on a
+  connected UDP socket) marks them not connected without reopening, and they
+  count as connected again only after ``RECOVER_AFTER_SENDS`` sends in a row
+  went out, because the kernel reports a refusal on every other send at most
+  (the first send after one succeeds again): without this the state would
+  flip, and be logged, once per message.
+* What the daemon lends an output is one ``Link`` (``attach``): the socket's
+  ``seq`` per device, so an output's messages carry the same numbers as the
+  Unix subscribers see, and ``control`` to apply a set/reset that came in
+  through the output (MQTT's opt-in command topic).  Nothing else of the
+  daemon is reachable from here.
+* Counters are plain ints in ``self.counters`` (sent, conflated, errors, and
+  a backend's own); ``status()`` is what the daemon's status shows.
 """
 
 from __future__ import annotations
@@ -31,6 +43,7 @@ import logging
 import math
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, ClassVar
 from urllib.parse import SplitResult, parse_qsl, urlsplit
 
@@ -41,7 +54,52 @@ log = logging.getLogger("arcball_hid.outputs")
 
 
 class OutputUnavailable(OutputError):
-    """The destination is not there now (refused, down, unreachable): retried with backoff."""
+    """The destination is not there now (refused, down, unreachable): retried with backoff.
+
+    ``retry_s``: wait this long before the next try instead of the backoff (e.g. a
+    broker that refused the credentials: trying again at once cannot help).
+    """
+
+    def __init__(self, message: str, *, retry_s: float | None = None) -> None:
+        super().__init__(message)
+        self.retry_s = retry_s
+
+
+def _no_control(device: str, q: tuple[float, float, float, float] | None) -> Orientation:
+    raise OutputError("this output is not attached to a daemon")
+
+
+@dataclass(frozen=True, slots=True)
+class Link:
+    """What the daemon lends an output (see the module rules).
+
+    ``seq(device)``: the socket's seq of the device's newest orientation (0: none yet).
+    ``control(device, q)``: set the device to ``q`` (a validated unit quaternion), or
+    reset it when ``q`` is None; publishes it to every subscriber and output and
+    returns it.  Raises KeyError for an unknown device.
+    """
+
+    seq: Callable[[str], int] = lambda device: 0
+    control: Callable[[str, tuple[float, float, float, float] | None], Orientation] = _no_control
+
+
+def redact(url: str) -> str:
+    """``url`` with the password of its userinfo (if any) replaced by ``***``: what status and logs show."""
+    parts = urlsplit(url)
+    if parts.password is None:
+        return url
+    user = parts.username or ""
+    host = parts.netloc.rpartition("@")[2]
+    return parts._replace(netloc=f"{user}:***@{host}").geturl()
+
+
+def parse_bool(text: str) -> bool:
+    value = text.strip().lower()
+    if value in ("1", "true", "yes", "on"):
+        return True
+    if value in ("0", "false", "no", "off"):
+        return False
+    raise ValueError("expected 1/0, true/false, yes/no or on/off")
 
 
 def parse_rate(text: str) -> float:
@@ -58,13 +116,15 @@ class Output(abc.ABC):
     GRAMMAR: ClassVar[str]  # e.g. "osc://HOST:PORT[/PREFIX][?device=NAME&rate=HZ]"
     OPTIONS: ClassVar[dict[str, Callable[[str], Any]]] = {}
     DEFAULT_RATE: ClassVar[float] = 0.0
+    DATAGRAM: ClassVar[bool] = False
+    RECOVER_AFTER_SENDS: ClassVar[int] = 3  # datagram outputs only (see the module rules)
     RECONNECT_MIN_S: ClassVar[float] = 0.5
     RECONNECT_MAX_S: ClassVar[float] = 10.0
 
     def __init__(self, url: str, *, name: str = "", clock: Callable[[], float] = time.monotonic) -> None:
-        self.url = url
-        self.name = name or url
         self.parts: SplitResult = self._split(url)
+        url = self.url = redact(url)  # the password stays in self.parts only
+        self.name = name or url
         raw = self._query(url, self.parts.query)
         self.device: str | None = raw.pop("device", None) or None
         try:
@@ -89,16 +149,22 @@ class Output(abc.ABC):
         self._wake = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self._next_send = 0.0
+        self._good_sends = 0  # datagram outputs: sends in a row that went out
+        self.link = Link()
+
+    def attach(self, link: Link) -> None:
+        """Called by the daemon before ``start``."""
+        self.link = link
 
     @classmethod
     def _split(cls, url: str) -> SplitResult:
         parts = urlsplit(url)
         if parts.scheme.lower() != cls.SCHEME:
-            raise OutputError(f"{url!r}: not a {cls.SCHEME}:// URL (expected {cls.GRAMMAR})")
+            raise OutputError(f"{redact(url)!r}: not a {cls.SCHEME}:// URL (expected {cls.GRAMMAR})")
         try:
             parts.port  # noqa: B018 - validates the port digits and range
         except ValueError:
-            raise OutputError(f"{url!r}: bad port (expected {cls.GRAMMAR})") from None
+            raise OutputError(f"{redact(url)!r}: bad port (expected {cls.GRAMMAR})") from None
         return parts
 
     @classmethod
@@ -136,27 +202,28 @@ class Output(abc.ABC):
             self._task.cancel()
             await asyncio.wait([self._task])
             self._task = None
-        try:
-            await self._close()
-        except Exception:  # a backend's close must not stop the daemon's shutdown
-            log.exception("output=%s close failed", self.name)
+        await self._close_quietly()
         self.connected, self.reason = False, "stopped"
         log.info("output=%s stopped", self.name)
 
     async def _run(self) -> None:
         delay = self.RECONNECT_MIN_S
+        opened = False
         while True:
-            if not self.connected:
+            if not opened:
                 try:
                     await self._open()
                 except OutputUnavailable as exc:
                     self.counters["errors"] += 1
                     self._set_state(False, str(exc))
-                    await asyncio.sleep(delay)
+                    await asyncio.sleep(exc.retry_s if exc.retry_s is not None else delay)
                     delay = min(delay * 2, self.RECONNECT_MAX_S)
                     continue
-                delay = self.RECONNECT_MIN_S
-                self._set_state(True, "")
+                delay, opened = self.RECONNECT_MIN_S, True
+                if self.DATAGRAM:
+                    self.reason = "open; nothing sent yet"
+                else:
+                    self._set_state(True, "")
             await self._wake.wait()
             if self.rate:
                 wait = self._next_send - self._clock()
@@ -170,16 +237,33 @@ class Output(abc.ABC):
                 continue
             try:
                 await self._send(batch)
-                self.counters["sent"] += len(batch)
             except OutputUnavailable as exc:
                 self.counters["errors"] += 1
                 self._set_state(False, str(exc))
+                self._good_sends = 0
+                if not self.DATAGRAM:
+                    # A stream connection that failed is done: release it, then reopen (with backoff).
+                    await self._close_quietly()
+                    opened = False
+                continue
             except asyncio.CancelledError:
                 raise
             except Exception as exc:  # a bug in a backend: count, log, keep the daemon and the output
                 self.counters["errors"] += 1
                 log.exception("output=%s send failed", self.name)
                 self.reason = f"internal error: {exc!r}"
+                continue
+            self.counters["sent"] += len(batch)
+            if self.DATAGRAM and not self.connected:
+                self._good_sends += 1
+                if self._good_sends >= self.RECOVER_AFTER_SENDS:
+                    self._set_state(True, "")
+
+    async def _close_quietly(self) -> None:
+        try:
+            await self._close()
+        except Exception:  # a backend's close must not stop the output's loop or the shutdown
+            log.exception("output=%s close failed", self.name)
 
     def _set_state(self, connected: bool, reason: str) -> None:
         """Log a change of state once, not once per message."""
@@ -214,4 +298,6 @@ class Output(abc.ABC):
 
     @abc.abstractmethod
     async def _close(self) -> None:
-        """Release the destination.  Called once, also when never opened."""
+        """Release the destination: at ``stop`` (also when never opened) and, for a stream
+        output, after a send failed and before it is reopened.  Must not raise when called
+        twice or when nothing is open."""

@@ -41,8 +41,10 @@ from typing import Any
 
 from arcball_hid import __version__
 from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
+from arcball_hid.config.loader import check_output_url
 from arcball_hid.errors import ArcballHidError, ConfigError
-from arcball_hid.outputs.base import Output
+from arcball_hid.outputs import open_output
+from arcball_hid.outputs.base import Link, Output
 from arcball_hid.paths import default_config_path, default_socket_path, default_state_path
 from arcball_hid.quaternion import IDENTITY
 from arcball_hid.reports import Orientation
@@ -68,6 +70,7 @@ class Options:
     socket: str = ""
     state_file: str = ""
     tcp: str = ""
+    outputs: tuple[str, ...] = ()  # --output URLs: added to the config's [[output]] tables
 
 
 def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
@@ -113,7 +116,8 @@ def resolve_config(options: Options) -> Config:
             daemon = replace(daemon, tcp=options.tcp)
         except ValueError as exc:
             raise ConfigError(str(exc), path="--tcp") from None
-    return replace(config, daemon=daemon)
+    extra = tuple(check_output_url(url, "", "--output", "") for url in options.outputs)
+    return replace(config, daemon=daemon, outputs=config.outputs + extra)
 
 
 class Daemon:
@@ -140,6 +144,8 @@ class Daemon:
         self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
         self._stopping = False  # stop() began: no reload starts any more
         self._started = False
+        for oc in config.outputs:  # checked at load time: building them again cannot fail
+            self.add_output(open_output(oc.url, name=oc.name))
 
     # -- server.Controller ------------------------------------------------------
     def device_names(self) -> list[str]:
@@ -159,6 +165,14 @@ class Daemon:
         self._publish_beside_server([o])
         return o
 
+    def _control(self, device: str, q: tuple[float, float, float, float] | None) -> Orientation:
+        """A set (``q``) or reset (None) that came in through an output: to everyone, like a socket's."""
+        runner = self.devices[device]  # KeyError: unknown device (the output counts it)
+        o = runner.reset() if q is None else runner.set_orientation(q)
+        self.server.publish(o)
+        self._publish_beside_server([o])
+        return o
+
     # -- the stream -----------------------------------------------------------
     def publish(self, batch: list[Orientation]) -> None:
         """A device runner's orientations of one read, in order: to the socket, the outputs, the state file."""
@@ -173,6 +187,7 @@ class Daemon:
 
     def add_output(self, output: Output) -> None:
         """Publish to ``output`` too (started now if the daemon runs, else by ``start``)."""
+        output.attach(Link(seq=lambda device: self.server.seq.get(device, 0), control=self._control))
         self.outputs.append(output)
         if self._started:
             output.start()
@@ -310,6 +325,8 @@ class Daemon:
             return
         if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
             log.warning("reload: [daemon] settings other than log_level take effect after a restart")
+        if new.outputs != self.config.outputs:
+            log.warning("reload: [[output]] changes take effect after a restart")
         logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
         old = {d.name: d for d in self.config.devices}
         fresh = {d.name: d for d in new.devices}
@@ -321,7 +338,8 @@ class Daemon:
         for name, dev in fresh.items():
             if name not in self.devices:
                 self._add_device(dev)
-        self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
+        self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level),
+                              outputs=self.config.outputs)
         log.info("reloaded devices=%s", ",".join(self.devices))
         systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
