@@ -58,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help="at most this many messages per second per device (default: every update)")
     parser.add_argument("--format", choices=FORMATS, default="json", help="output format (default: json)")
+    parser.add_argument("--from", dest="source", metavar="URL", default=None,
+                        help="read from an MQTT broker instead of the socket: mqtt[s]://BROKER[:PORT]/PREFIX"
+                        "[?host=NAME] (devices are HOST/DEVICE unless host= picks one; see docs/outputs.md)")
     parser.add_argument("--count", type=int, default=0, metavar="N", help="stop after N messages (0 = never)")
     parser.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0 = never)")
 
@@ -69,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"arcball-hid subscribe: --rate must be from {wire.MIN_RATE_HZ:g} to {wire.MAX_RATE_HZ:g} Hz",
               file=sys.stderr)
         return 2
+    if args.source is not None:
+        return _run_mqtt(args)
     deadline = time.monotonic() + args.duration if args.duration > 0 else None
     timeout = min(1.0, args.duration) if deadline else None
     try:
@@ -107,3 +112,54 @@ def run(args: argparse.Namespace) -> int:
     finally:
         client.close()
     return 0
+
+
+def _run_mqtt(args: argparse.Namespace) -> int:
+    """``--from mqtt://...``: the same output, read from a broker (``arcball_hid.mqtt_client``)."""
+    import asyncio
+    import contextlib
+
+    import aiomqtt
+
+    from arcball_hid.mqtt_client import MqttSubscription, subscribe_mqtt
+    from arcball_hid.outputs.base import redact
+
+    try:
+        MqttSubscription.from_url(args.source)
+    except ArcballHidError as exc:
+        print(f"arcball-hid subscribe: --from {exc}", file=sys.stderr)
+        return 2
+    wanted = set(args.device) if args.device else None
+    interval = 1.0 / args.rate if args.rate else 0.0
+    last: dict[str, float] = {}
+
+    async def stream() -> int:
+        shown = 0
+        async for item in subscribe_mqtt(args.source):
+            msg = item.message
+            if wanted is not None and msg.device not in wanted and item.device not in wanted:
+                continue
+            now = time.monotonic()
+            if interval and now - last.get(msg.device, -interval) < interval:
+                continue  # --rate: at most this many per second per device, as the socket would
+            last[msg.device] = now
+            sys.stdout.write(format_message(msg, args.format) + "\n")
+            sys.stdout.flush()
+            shown += 1
+            if args.count and shown >= args.count:
+                break
+        return 0
+
+    async def bounded() -> int:
+        if args.duration <= 0:
+            return await stream()
+        with contextlib.suppress(TimeoutError):  # --duration ending the stream is the normal end
+            async with asyncio.timeout(args.duration):
+                return await stream()
+        return 0
+
+    try:
+        return asyncio.run(bounded())
+    except aiomqtt.MqttError as exc:
+        print(f"arcball-hid subscribe: --from {redact(args.source)}: {exc}", file=sys.stderr)
+        return 1

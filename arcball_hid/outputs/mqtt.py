@@ -35,6 +35,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import socket
 import time
 from typing import Any, ClassVar
 
@@ -54,6 +55,10 @@ _paho_log.setLevel(logging.WARNING)
 STATE_INTERVAL_S = 1.0
 CONNECT_TIMEOUT_S = 5.0
 MAX_COMMAND_BYTES = 4096
+# A bounded kernel send buffer: a broker that stops reading should stall this output
+# after some 64 KiB, not after the megabytes of stale orientations loopback autotuning
+# would queue (which would also all be delivered, late, when it reads again).
+SEND_BUFFER_BYTES = 64 * 1024
 
 
 def _keepalive(text: str) -> int:
@@ -101,6 +106,7 @@ class MqttOutput(Output):
             keepalive=self.options.get("keepalive", 30),
             timeout=CONNECT_TIMEOUT_S,
             logger=_paho_log,
+            socket_options=((socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER_BYTES),),
         )
         try:
             await client.__aenter__()

@@ -109,3 +109,93 @@ def test_device_filter_and_reopen_after_failures(caplog):
     # Three failed opens in a row are one state: logged once, not three times.
     assert [r.getMessage().split(" ", 2)[-1][:13] for r in caplog.records] == [
         "not connected", "connected", "stopped"]
+
+
+class Datagrams(Recording):
+    """A datagram backend whose sends fail as a connected UDP socket's do: every other one."""
+
+    SCHEME = "rec"
+    DATAGRAM = True
+
+    def __init__(self, url: str, **kw) -> None:
+        super().__init__(url, **kw)
+        self.refusing = True
+        self.calls = 0
+
+    async def _send(self, orientations: list[Orientation]) -> None:
+        self.calls += 1
+        if self.refusing and self.calls % 2 == 0:
+            raise OutputUnavailable("refused")
+        self.sent.append(orientations)
+
+
+def test_a_refusing_datagram_destination_is_one_state_not_one_per_message(caplog):
+    async def body():
+        out = Datagrams("rec://h")
+        out.start()
+        for t in range(40):
+            out.offer([o("a", t)])
+            await asyncio.sleep(0.001)  # let the output's task send each one
+        refused = out.status()
+        out.refusing = False
+        for t in range(40, 60):
+            out.offer([o("a", t)])
+            await asyncio.sleep(0.001)
+        healthy = out.status()
+        await out.stop()
+        return out, refused, healthy
+
+    with caplog.at_level(logging.INFO, logger="arcball_hid.outputs"):
+        out, refused, healthy = asyncio.run(body())
+    assert not refused["connected"] and refused["counters"]["errors"] >= 10
+    assert healthy["connected"]
+    states = [r.getMessage().split(" ", 2)[-1][:13] for r in caplog.records]
+    assert states == ["not connected", "connected", "stopped"]
+    assert out.sent[-1] == []  # a datagram output is never closed and reopened: one close, at stop
+    assert out.sent.count([]) == 1
+
+
+class Stream(Recording):
+    """A stream backend whose connection drops once: closed, then reopened."""
+
+    def __init__(self, url: str, **kw) -> None:
+        super().__init__(url, **kw)
+        self.opens = 0
+        self.drop_next = True
+
+    async def _open(self) -> None:
+        self.opens += 1
+
+    async def _send(self, orientations: list[Orientation]) -> None:
+        if self.drop_next:
+            self.drop_next = False
+            raise OutputUnavailable("connection lost")
+        self.sent.append(orientations)
+
+
+def test_a_stream_output_is_closed_before_it_is_reopened():
+    async def body():
+        out = Stream("rec://h")
+        out.RECONNECT_MIN_S = 0.001
+        out.start()
+        out.offer([o("a", 1)])
+        for _ in range(200):
+            if out.opens == 2:
+                break
+            await asyncio.sleep(0.002)
+        out.offer([o("a", 2)])
+        for _ in range(200):
+            if any(out.sent):
+                break
+            await asyncio.sleep(0.002)
+        await out.stop()
+        return out
+
+    out = asyncio.run(body())
+    assert out.opens == 2 and out.sent == [[], [o("a", 2)], []]  # close, resend after reopen, close at stop
+
+
+def test_passwords_never_show():
+    out = Recording("rec://me:s3cret@h/x?n=1")
+    assert "s3cret" not in out.url and "s3cret" not in str(out.status())
+    assert out.parts.password == "s3cret"
