@@ -141,7 +141,8 @@ def main() -> int:
             sent_after_load = outputs_status(s_out)
             # 2. broker down, paired at 1 kHz
             t_down = t0 + args.rounds * span + 2_000_000
-            listen = args.up_seconds + args.down_seconds + 3
+            # Slack for the collectors: on a machine paused by its host they may start late.
+            listen = args.up_seconds + args.down_seconds + 10
             col_plain = bl.run_collector("daemon", s_plain, args.subscribers, listen)
             col_out = bl.run_collector("daemon", s_out, args.subscribers, listen)
             monitors = (bl.run_monitors(listen, args.monitor_step_us, args.pause_ms * 1000)
@@ -175,6 +176,7 @@ def main() -> int:
             sink.wait(5)
         errors_log = (tmp / "outputs.log").read_text(errors="replace")
 
+    print(f"machine: {os.cpu_count()} CPUs, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end")
     print(f"load: {args.load_rate} Hz input, {args.load_subscribers} full-rate subscribers, "
           f"{args.load_seconds:g} s per trial, {args.rounds} trials per daemon alternating; outputs: "
           f"{', '.join(o.split('?')[0] for o in outputs)} ({'rate=0' if args.full_rate else 'default rates'})")
@@ -220,6 +222,9 @@ def main() -> int:
     mq = after_down[0]
     print(f"  MQTT output after the stop: connected={mq['connected']} errors={mq['counters']['errors']} "
           f"reason={mq['reason']!r}; 'not connected' lines in its log: {errors_log.count('not connected')}")
+    for line in errors_log.splitlines():
+        if "not connected" in line:
+            print("    " + line.split("msg=", 1)[-1][:200])
     return 0 if ok else 1
 
 
