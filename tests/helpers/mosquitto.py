@@ -61,10 +61,10 @@ def write_password_file(path: Path, user: str, password: str) -> None:
 
 
 def make_certificates(directory: Path) -> dict[str, Path]:
-    """A CA and a server certificate for 127.0.0.1/localhost signed by it (openssl CLI)."""
+    """A CA, a server certificate for 127.0.0.1/localhost and a client certificate, both signed by it (openssl CLI)."""
     openssl = require("openssl", "openssl")
     d = directory
-    files = {k: d / f"{k}.pem" for k in ("ca", "ca_key", "server", "server_key")}
+    files = {k: d / f"{k}.pem" for k in ("ca", "ca_key", "server", "server_key", "client", "client_key")}
     run = lambda *args: subprocess.run([openssl, *args], check=True, capture_output=True)  # noqa: E731
     run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=arcball-hid test CA",
         "-keyout", str(files["ca_key"]), "-out", str(files["ca"]))
@@ -75,6 +75,11 @@ def make_certificates(directory: Path) -> dict[str, Path]:
     ext.write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
     run("x509", "-req", "-in", str(csr), "-CA", str(files["ca"]), "-CAkey", str(files["ca_key"]),
         "-CAcreateserial", "-days", "2", "-extfile", str(ext), "-out", str(files["server"]))
+    csr = d / "client.csr"
+    run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=arcball-hid test client",
+        "-keyout", str(files["client_key"]), "-out", str(csr))
+    run("x509", "-req", "-in", str(csr), "-CA", str(files["ca"]), "-CAkey", str(files["ca_key"]),
+        "-CAcreateserial", "-days", "2", "-out", str(files["client"]))
     return files
 
 
@@ -87,6 +92,7 @@ class Broker:
         self.dir.mkdir(parents=True, exist_ok=True)
         self.port = free_port()
         self.tls_port = free_port() if tls else None
+        self.mtls_port = free_port() if tls else None  # TLS that also asks for a client certificate
         self.certs = make_certificates(self.dir) if tls else {}
         # Started as root, mosquitto drops to the "mosquitto" user, which cannot read the
         # test's private tmp directory: stay the user we are.
@@ -101,7 +107,10 @@ class Broker:
             lines.append("allow_anonymous true")
         if tls:
             lines += [f"listener {self.tls_port} 127.0.0.1", f"cafile {self.certs['ca']}",
-                      f"certfile {self.certs['server']}", f"keyfile {self.certs['server_key']}"]
+                      f"certfile {self.certs['server']}", f"keyfile {self.certs['server_key']}",
+                      f"listener {self.mtls_port} 127.0.0.1", f"cafile {self.certs['ca']}",
+                      f"certfile {self.certs['server']}", f"keyfile {self.certs['server_key']}",
+                      "require_certificate true"]
         self.conf = self.dir / "mosquitto.conf"
         self.conf.write_text("\n".join(lines) + "\n")
         self.log = self.dir / "mosquitto.log"

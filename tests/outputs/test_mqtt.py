@@ -223,6 +223,20 @@ def test_tls_with_the_tests_own_certificate(workdir):
                 watch.close()
         finally:
             d.stop()
+        # A listener that asks for a client certificate: with cert/key it lets us in.
+        client = f"cert={b.certs['client']}&key={b.certs['client_key']}"
+        d = daemon(workdir, "d3", "--device", STREAM,
+                   "--output", f"mqtts://127.0.0.1:{b.mtls_port}/lab?host=mutual&ca={ca}&{client}")
+        try:
+            poll(lambda: output_status(d)["connected"], what="connected with a client certificate")
+        finally:
+            d.stop()
+        d = daemon(workdir, "d4", "--device", STREAM, "--output", f"mqtts://127.0.0.1:{b.mtls_port}/lab?host=m&ca={ca}")
+        try:  # ... and without one it does not
+            st = poll(lambda: (lambda s: s if s["counters"]["errors"] else None)(output_status(d)), what="a refusal")
+            assert not st["connected"] and st["counters"]["sent"] == 0
+        finally:
+            d.stop()
         # Without the CA the broker's certificate is not trusted: a clear reason, no crash.
         d = daemon(workdir, "d2", "--device", STREAM, "--output", f"mqtts://127.0.0.1:{b.tls_port}/lab?host=x")
         try:
