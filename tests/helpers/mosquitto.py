@@ -60,23 +60,26 @@ def write_password_file(path: Path, user: str, password: str) -> None:
     path.chmod(0o600)
 
 
+EC_KEY = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1")  # quick to make, unlike RSA
+
+
 def make_certificates(directory: Path) -> dict[str, Path]:
     """A CA, a server certificate for 127.0.0.1/localhost and a client certificate, both signed by it (openssl CLI)."""
     openssl = require("openssl", "openssl")
     d = directory
     files = {k: d / f"{k}.pem" for k in ("ca", "ca_key", "server", "server_key", "client", "client_key")}
     run = lambda *args: subprocess.run([openssl, *args], check=True, capture_output=True)  # noqa: E731
-    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj", "/CN=arcball-hid test CA",
+    run("req", "-x509", *EC_KEY, "-nodes", "-days", "2", "-subj", "/CN=arcball-hid test CA",
         "-keyout", str(files["ca_key"]), "-out", str(files["ca"]))
     csr = d / "server.csr"
-    run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=localhost",
+    run("req", *EC_KEY, "-nodes", "-subj", "/CN=localhost",
         "-keyout", str(files["server_key"]), "-out", str(csr))
     ext = d / "san.ext"
     ext.write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
     run("x509", "-req", "-in", str(csr), "-CA", str(files["ca"]), "-CAkey", str(files["ca_key"]),
         "-CAcreateserial", "-days", "2", "-extfile", str(ext), "-out", str(files["server"]))
     csr = d / "client.csr"
-    run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=arcball-hid test client",
+    run("req", *EC_KEY, "-nodes", "-subj", "/CN=arcball-hid test client",
         "-keyout", str(files["client_key"]), "-out", str(csr))
     run("x509", "-req", "-in", str(csr), "-CA", str(files["ca"]), "-CAkey", str(files["ca_key"]),
         "-CAcreateserial", "-days", "2", "-out", str(files["client"]))

@@ -209,42 +209,32 @@ def test_a_hung_broker_holds_up_only_its_own_output_and_nothing_grows(workdir, b
 
 def test_tls_with_the_tests_own_certificate(workdir):
     b = Broker(workdir / "tls", tls=True).start()
+    ca = b.certs["ca"]
+    client = f"cert={b.certs['client']}&key={b.certs['client_key']}"
+    tls, mtls = f"mqtts://127.0.0.1:{b.tls_port}/lab", f"mqtts://127.0.0.1:{b.mtls_port}/lab"
+    # One daemon, four outputs: they are independent, so each one's state is its own.
+    d = daemon(workdir, "d", "--device", STREAM,
+               "--output", f"{tls}?host=secure&ca={ca}&protocol=3.1.1",    # the test's CA: trusted
+               "--output", f"{tls}?host=x",                                # the system's CAs: not trusted
+               "--output", f"{mtls}?host=mutual&ca={ca}&{client}",         # asks for a client cert: given
+               "--output", f"{mtls}?host=m&ca={ca}")                       # ... not given
     try:
-        ca = b.certs["ca"]
-        d = daemon(workdir, "d", "--device", STREAM,
-                   "--output", f"mqtts://127.0.0.1:{b.tls_port}/lab?host=secure&ca={ca}&protocol=3.1.1")
+        watch = Collector(b.tls_port, "lab/secure/+/orientation", ca=ca)
         try:
-            poll(lambda: output_status(d)["connected"], what="connected over TLS")
-            watch = Collector(b.tls_port, "lab/secure/+/orientation", ca=ca)
-            try:
-                msg = json.loads(poll(lambda: watch.on("/orientation"), what="a message over TLS")[0][1])
-                assert msg["device"] == "sim"
-            finally:
-                watch.close()
+            msg = json.loads(poll(lambda: watch.on("/orientation"), what="a message over TLS")[0][1])
+            assert msg["device"] == "sim"
         finally:
-            d.stop()
-        # A listener that asks for a client certificate: with cert/key it lets us in.
-        client = f"cert={b.certs['client']}&key={b.certs['client_key']}"
-        d = daemon(workdir, "d3", "--device", STREAM,
-                   "--output", f"mqtts://127.0.0.1:{b.mtls_port}/lab?host=mutual&ca={ca}&{client}")
-        try:
-            poll(lambda: output_status(d)["connected"], what="connected with a client certificate")
-        finally:
-            d.stop()
-        d = daemon(workdir, "d4", "--device", STREAM, "--output", f"mqtts://127.0.0.1:{b.mtls_port}/lab?host=m&ca={ca}")
-        try:  # ... and without one it does not
-            st = poll(lambda: (lambda s: s if s["counters"]["errors"] else None)(output_status(d)), what="a refusal")
-            assert not st["connected"] and st["counters"]["sent"] == 0
-        finally:
-            d.stop()
-        # Without the CA the broker's certificate is not trusted: a clear reason, no crash.
-        d = daemon(workdir, "d2", "--device", STREAM, "--output", f"mqtts://127.0.0.1:{b.tls_port}/lab?host=x")
-        try:
-            st = poll(lambda: (lambda s: s if s["counters"]["errors"] else None)(output_status(d)), what="a TLS error")
-            assert not st["connected"] and "certificate" in st["reason"].lower(), st
-        finally:
-            d.stop()
+            watch.close()
+        poll(lambda: output_status(d, 2)["connected"], what="connected with a client certificate")
+        untrusted = poll(lambda: (lambda s: s if s["counters"]["errors"] else None)(output_status(d, 1)),
+                         what="a TLS error")
+        assert not untrusted["connected"] and "certificate" in untrusted["reason"].lower(), untrusted
+        refused = poll(lambda: (lambda s: s if s["counters"]["errors"] else None)(output_status(d, 3)),
+                       what="a refusal without a client certificate")
+        assert not refused["connected"] and refused["counters"]["sent"] == 0
+        assert output_status(d, 0)["connected"] and d.proc.poll() is None
     finally:
+        d.stop()
         b.stop()
 
 
