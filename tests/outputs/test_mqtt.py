@@ -55,6 +55,7 @@ def test_two_daemons_one_broker_and_the_subscribe_command_sees_both_hosts(workdi
     b = daemon(workdir, "b", "--device", STREAM, "--output", f"{broker.url}/lab?host=beta&rate=50")
     try:
         poll(lambda: output_status(a)["connected"] and output_status(b)["connected"], what="both outputs connected")
+        state0, t0 = output_status(a)["counters"]["state"], time.monotonic()
         out = subprocess.run(
             [sys.executable, "-m", "arcball_hid", "subscribe", "--from", f"{broker.url}/lab",
              "--format", "json", "--count", "60", "--duration", "20"],
@@ -73,6 +74,8 @@ def test_two_daemons_one_broker_and_the_subscribe_command_sees_both_hosts(workdi
         assert len(lines) == 5 and all(line.split()[0] == "sim" and len(line.split()) == 6 for line in lines)
         st = output_status(a)
         assert st["counters"]["sent"] > 0 and st["counters"]["errors"] == 0
+        # The circle drags all the time: its retained state is refreshed at most once a second.
+        assert st["counters"]["state"] - state0 <= (time.monotonic() - t0) + 2
     finally:
         a.stop()
         b.stop()
