@@ -7,10 +7,11 @@ one broker as the bus.  Topics (``_mqtt_conn`` has the layout) under
 * ``.../DEVICE/orientation``: the socket protocol's orientation message as
   JSON (``seq`` as the socket numbers it), QoS 0, at most ``rate`` a second
   per device (default 30);
-* ``.../DEVICE/state``: the same message, retained: published at drag end,
-  and otherwise at most once a second while the orientation changes (and once
-  more within a second after it stops), so a consumer that connects later
-  gets the latest orientation at once;
+* ``.../DEVICE/state``: the same message, retained, at most once a second per
+  device: at once when a second has passed since the last one, else (a drag's
+  end included) when the second is up (checked four times a second), so it
+  lags at most about a second and a consumer that connects later gets the
+  latest orientation at once;
 * ``.../status``: ``online`` once connected, ``offline`` at a clean stop and
   as the connection's last will (QoS 1, retained);
 * ``.../DEVICE/set`` (only with ``control=1``): a command as on the socket,
@@ -36,7 +37,6 @@ import contextlib
 import logging
 import os
 import socket
-import time
 from typing import Any, ClassVar
 
 import aiomqtt
@@ -93,7 +93,7 @@ class MqttOutput(Output):
         self.counters.update(state=0, commands=0, rejected=0)
         self._client: aiomqtt.Client | None = None
         self._tasks: list[asyncio.Task[None]] = []
-        self._latest: dict[str, tuple[bytes, bool]] = {}  # device -> (payload, dragging) last sent
+        self._latest: dict[str, bytes] = {}  # device -> the orientation payload last sent
         self._state_at: dict[str, float] = {}  # device -> when its state was last published
         self._state_dirty: set[str] = set()
 
@@ -118,7 +118,7 @@ class MqttOutput(Output):
         self._client = client
         try:
             await client.publish(self.status_topic, b"online", qos=1, retain=True)
-            for device, (payload, _dragging) in self._latest.items():
+            for device, payload in self._latest.items():
                 await self._publish_state(device, payload)  # what changed while the broker was away
             if self.control:
                 await client.subscribe(f"{self.base_topic}/+/set", qos=0)
@@ -136,13 +136,13 @@ class MqttOutput(Output):
             for o in orientations:
                 payload = wire.encode_orientation(o, self.link.seq(o.device))[:-1]
                 await client.publish(f"{self.base_topic}/{o.device}/orientation", payload, qos=0)
-                previous = self._latest.get(o.device)
-                self._latest[o.device] = (payload, o.dragging)
-                drag_end = previous is not None and previous[1] and not o.dragging
+                self._latest[o.device] = payload
                 last = self._state_at.get(o.device)
-                if drag_end or last is None or time.monotonic() - last >= STATE_INTERVAL_S:
+                if last is None or self._clock() - last >= STATE_INTERVAL_S:
                     await self._publish_state(o.device, payload)
                 else:
+                    # Within the second after the last state: the state loop sends the newest
+                    # when the second is up (the end of a drag included).
                     self._state_dirty.add(o.device)
         except aiomqtt.MqttError as exc:
             raise OutputUnavailable(f"{self.broker.host}:{self.broker.port}: {conn.describe(exc)[0]}") from None
@@ -167,7 +167,7 @@ class MqttOutput(Output):
     async def _publish_state(self, device: str, payload: bytes) -> None:
         assert self._client is not None
         await self._client.publish(f"{self.base_topic}/{device}/state", payload, qos=0, retain=True)
-        self._state_at[device] = time.monotonic()
+        self._state_at[device] = self._clock()
         self._state_dirty.discard(device)
         self.counters["state"] += 1
 
@@ -176,10 +176,10 @@ class MqttOutput(Output):
         last state lands within the next second, even if no orientation follows it."""
         while True:
             await asyncio.sleep(STATE_INTERVAL_S / 4)
-            now = time.monotonic()
+            now = self._clock()
             for device in [d for d in self._state_dirty if now - self._state_at.get(d, 0.0) >= STATE_INTERVAL_S]:
                 try:
-                    await self._publish_state(device, self._latest[device][0])
+                    await self._publish_state(device, self._latest[device])
                 except aiomqtt.MqttError:
                     return  # the connection is gone; the next send finds out and reopens
 

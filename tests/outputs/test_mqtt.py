@@ -55,7 +55,6 @@ def test_two_daemons_one_broker_and_the_subscribe_command_sees_both_hosts(workdi
     b = daemon(workdir, "b", "--device", STREAM, "--output", f"{broker.url}/lab?host=beta&rate=50")
     try:
         poll(lambda: output_status(a)["connected"] and output_status(b)["connected"], what="both outputs connected")
-        state0, t0 = output_status(a)["counters"]["state"], time.monotonic()
         out = subprocess.run(
             [sys.executable, "-m", "arcball_hid", "subscribe", "--from", f"{broker.url}/lab",
              "--format", "json", "--count", "60", "--duration", "20"],
@@ -74,22 +73,22 @@ def test_two_daemons_one_broker_and_the_subscribe_command_sees_both_hosts(workdi
         assert len(lines) == 5 and all(line.split()[0] == "sim" and len(line.split()) == 6 for line in lines)
         st = output_status(a)
         assert st["counters"]["sent"] > 0 and st["counters"]["errors"] == 0
-        # The circle drags all the time: its retained state is refreshed at most once a second.
-        assert st["counters"]["state"] - state0 <= (time.monotonic() - t0) + 2
     finally:
         a.stop()
         b.stop()
 
 
 def test_retained_state_reaches_a_late_consumer_and_matches_the_socket(workdir, broker):
+    watch = Collector(broker.port, "lab/h1/+/state")
     d = daemon(workdir, "d", "--device", ONCE, "--output", f"{broker.url}/lab?host=h1")
     try:
-        # The drag ends, the device rests: the orientation no longer changes.
+        # The drag ends, the device rests: the orientation no longer changes ...
         poll(lambda: d.device()["pipeline"]["drags"] >= 1 and not d.device()["pipeline"]["dragging"],
              what="the drag to end")
         with d.client() as c:
             want = c.get()
-        poll(lambda: output_status(d)["counters"]["state"] > 0, what="a state publish")
+        # ... and within about a second the retained state is that last orientation.
+        poll(lambda: any(json.loads(m[1])["seq"] == want.seq for m in watch.on("/sim/state")), what="the last state")
         late = Collector(broker.port, "lab/h1/+/state", "lab/h1/status")
         try:
             state = poll(lambda: late.on("/sim/state"), what="the retained state")
@@ -102,7 +101,58 @@ def test_retained_state_reaches_a_late_consumer_and_matches_the_socket(workdir, 
         finally:
             late.close()
     finally:
+        watch.close()
         d.stop()
+
+
+def test_the_retained_state_goes_out_at_most_once_a_second_and_catches_up(workdir, broker):
+    # In-process, against the real broker, with the output's clock in the test's hand.
+    import asyncio
+
+    from arcball_hid.outputs.mqtt import MqttOutput
+    from arcball_hid.reports import Orientation
+
+    now = [100.0]
+    watch = Collector(broker.port, "lab/c/+/state")
+
+    def o(t_us: int, dragging: bool) -> Orientation:
+        return Orientation(t_us=t_us, device="ball", q=(1.0, 0.0, 0.0, 0.0), dragging=dragging)
+
+    async def settle(out, **counters) -> None:
+        for _ in range(1000):
+            if all(out.counters[k] >= v for k, v in counters.items()):
+                return
+            await asyncio.sleep(0.01)
+        raise AssertionError(f"counters never reached {counters}: {out.counters}")
+
+    async def body():
+        out = MqttOutput(f"{broker.url}/lab?host=c&rate=0", clock=lambda: now[0])  # the state's clock too
+        out.start()
+        for _ in range(1000):
+            if out.connected:
+                break
+            await asyncio.sleep(0.01)
+        out.offer([o(1, True)])
+        await settle(out, sent=1, state=1)  # the first one at once
+        for k in range(2, 11):  # nine more within the same second
+            now[0] += 0.1
+            out.offer([o(k, True)])
+            await settle(out, sent=k)
+        out.offer([o(11, False)])  # the drag ends, still inside the second
+        await settle(out, sent=11)
+        held = out.counters["state"]
+        now[0] += 0.2  # the second is up: the state loop sends the newest, the drag's end
+        await settle(out, state=2)
+        await out.stop()
+        return held, out.counters["state"]
+
+    held, final = asyncio.run(body())
+    try:
+        assert held == 1 and final == 2
+        poll(lambda: len(watch.on("/ball/state")) >= 2, what="both states at the broker")
+        assert [json.loads(m[1])["t"] for m in watch.on("/ball/state")] == [1e-6, 11e-6]
+    finally:
+        watch.close()
 
 
 def test_the_last_will_says_offline_when_the_daemon_is_killed(workdir, broker):
