@@ -56,14 +56,10 @@ SINK = textwrap.dedent(
         s.bind(("127.0.0.1", 0))
         socks.append(s)
     print(json.dumps([s.getsockname()[1] for s in socks]), flush=True)
-    counts = [0, 0]
-    until = time.monotonic() + float(sys.argv[1])
-    while time.monotonic() < until:
+    while True:  # until the bench ends it: a sink that left would turn into a closed port
         r, _, _ = select.select(socks, [], [], 0.1)
         for s in r:
             s.recv(65536)
-            counts[socks.index(s)] += 1
-    print(json.dumps(counts), flush=True)
     """
 )
 
@@ -111,8 +107,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="abh-bench-out-") as d:
         tmp = Path(d)
         broker = Broker(tmp / "broker").start()
-        total_s = 2 * args.rounds * (args.load_seconds + 3) + args.up_seconds + args.down_seconds + 30
-        sink = subprocess.Popen([sys.executable, "-c", SINK, str(total_s)], stdout=subprocess.PIPE, text=True)
+        sink = subprocess.Popen([sys.executable, "-c", SINK], stdout=subprocess.PIPE, text=True)
         assert sink.stdout is not None
         osc_port, ot_port = json.loads(sink.stdout.readline())
         outputs = [f"{broker.url}/bench?host=bench{amp}", f"osc://127.0.0.1:{osc_port}/bench{rate_q}",

@@ -21,6 +21,7 @@ from typing import Any
 from urllib.parse import SplitResult, unquote
 
 import aiomqtt
+from aiomqtt.exceptions import MqttConnectError
 
 from arcball_hid.errors import OutputError
 
@@ -119,6 +120,8 @@ def describe(exc: Exception) -> tuple[str, bool]:
     """An aiomqtt error in words for ``status``, and whether it is a refusal of the credentials."""
     rc = getattr(exc, "rc", None)
     code = getattr(rc, "value", rc)
-    if isinstance(exc, aiomqtt.MqttCodeError) and code in AUTH_REFUSALS:
+    # Only a CONNACK carries these codes; the same numbers from a publish are paho's own
+    # error codes (4 there is "not connected").
+    if isinstance(exc, MqttConnectError) and code in AUTH_REFUSALS:
         return f"the broker refused the login ({exc}): check the user name and password", True
     return str(exc) or type(exc).__name__, False

@@ -219,6 +219,15 @@ class Output(abc.ABC):
                     await asyncio.sleep(exc.retry_s if exc.retry_s is not None else delay)
                     delay = min(delay * 2, self.RECONNECT_MAX_S)
                     continue
+                except asyncio.CancelledError:
+                    raise
+                except Exception as exc:  # a bug in a backend: the output must not die silently
+                    self.counters["errors"] += 1
+                    log.exception("output=%s open failed", self.name)
+                    self._set_state(False, f"internal error: {exc!r}")
+                    await self._close_quietly()
+                    await asyncio.sleep(self.RECONNECT_MAX_S)
+                    continue
                 delay, opened = self.RECONNECT_MIN_S, True
                 if self.DATAGRAM:
                     self.reason = "open; nothing sent yet"

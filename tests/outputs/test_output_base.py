@@ -199,3 +199,27 @@ def test_passwords_never_show():
     out = Recording("rec://me:s3cret@h/x?n=1")
     assert "s3cret" not in out.url and "s3cret" not in str(out.status())
     assert out.parts.password == "s3cret"
+
+
+class Buggy(Recording):
+    async def _open(self) -> None:
+        raise ZeroDivisionError("a bug")
+
+
+def test_a_bug_in_open_is_counted_and_shown_not_a_silently_dead_task(caplog):
+    async def body():
+        out = Buggy("rec://h")
+        out.start()
+        for _ in range(200):
+            if out.counters["errors"]:
+                break
+            await asyncio.sleep(0.002)
+        status = out.status()
+        await out.stop()
+        return status
+
+    with caplog.at_level(logging.INFO, logger="arcball_hid.outputs"):
+        status = asyncio.run(body())
+    assert status["counters"]["errors"] == 1 and not status["connected"]
+    assert "internal error" in status["reason"] and "ZeroDivisionError" in status["reason"]
+    assert any("open failed" in r.getMessage() for r in caplog.records)
