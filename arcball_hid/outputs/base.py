@@ -17,8 +17,14 @@ Rules of this module (as ``sources.base`` is for the input side):
 * Backends implement only I/O: ``_open`` (connect; raise ``OutputUnavailable``
   when the destination is not there), ``_send(orientations)`` (raise
   ``OutputUnavailable`` when it went away), ``_close``.  The loop here owns the
-  policy: reopen with backoff, count errors, and log once per change of state
-  (``connected`` / not), never once per message.
+  policy: a stream output whose send failed is closed and reopened with
+  backoff (0.5 s doubling to 10 s, or the ``retry_s`` the error asks for);
+  errors are counted, and the state (``connected`` / not, with a ``reason``)
+  is logged once per change, never once per message.  Any other exception
+  from a hook is a bug in the backend: counted, logged with its traceback,
+  shown as the reason, and the output goes on (it never dies silently).
+* URLs may carry a password (``user:password@``): ``url``, ``name``, the
+  status and every message show it as ``***`` (``redact``).
 * Datagram outputs (``DATAGRAM = True``: OSC, OpenTrack) have no connection
   to lose: a refused send (ECONNREFUSED from an ICMP port-unreachable on a
   connected UDP socket) marks them not connected without reopening, and they
