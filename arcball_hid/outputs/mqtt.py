@@ -54,6 +54,7 @@ _paho_log.setLevel(logging.WARNING)
 
 STATE_INTERVAL_S = 1.0
 CONNECT_TIMEOUT_S = 5.0
+CLOSE_TIMEOUT_S = 2.0
 MAX_COMMAND_BYTES = 4096
 # A bounded kernel send buffer: a broker that stops reading should stall this output
 # after some 64 KiB, not after the megabytes of stale orientations loopback autotuning
@@ -157,11 +158,17 @@ class MqttOutput(Output):
         if client is None:
             return
         # A clean stop says so (the will is only for a connection that drops); a broker
-        # that is gone already makes both steps fail fast, which is fine.
-        with contextlib.suppress(aiomqtt.MqttError, OSError):
-            await client.publish(self.status_topic, b"offline", qos=1, retain=True, timeout=2.0)
-        with contextlib.suppress(aiomqtt.MqttError, OSError):
-            await client.__aexit__(None, None, None)
+        # that is gone already makes both steps fail fast.  A hung one must not hold up
+        # the daemon's shutdown: both together get CLOSE_TIMEOUT_S, then the client is dropped.
+        try:
+            async with asyncio.timeout(CLOSE_TIMEOUT_S):
+                with contextlib.suppress(aiomqtt.MqttError, OSError):
+                    await client.publish(self.status_topic, b"offline", qos=1, retain=True)
+                with contextlib.suppress(aiomqtt.MqttError, OSError):
+                    await client.__aexit__(None, None, None)
+        except TimeoutError:
+            log.warning("output=%s the broker did not answer the disconnect within %.0f s", self.name,
+                        CLOSE_TIMEOUT_S)
 
     # -- retained state ------------------------------------------------------------
     async def _publish_state(self, device: str, payload: bytes) -> None:
