@@ -13,6 +13,13 @@ Phases:
    counters ``bench_latency``'s load phase checks) and each daemon's CPU use is
    shown side by side (utime + stime from /proc): the difference is what the
    outputs cost.  The broker's own CPU is shown too.
+0. **per send**: in this process, the CPU time of one send of each output
+   (encode + socket send; MQTT: one awaited QoS-0 publish to the broker,
+   paho and the event loop included), best of 5 runs of ``--sends``, beside
+   ``wire.encode_orientation`` (what the socket server does once per
+   orientation for all its subscribers): a figure the machine's pauses do not
+   blur, since CPU time (``time.process_time``) stops when the process does.
+   Times the send rate, it is what an output costs.
 2. **broker down**: 1 kHz, every report written to both ptys at once (the order
    alternating), 8 subscribers on each daemon; the broker is stopped a third of
    the way in and stays down (the MQTT output retries with backoff).  The
@@ -87,6 +94,58 @@ def outputs_status(sock: str) -> list[dict]:
         return c.status()["outputs"]
 
 
+def per_send(broker_port: int, osc_port: int, ot_port: int, n: int) -> dict[str, float]:
+    """CPU microseconds per send, best of 5 (see phase 0)."""
+    import asyncio
+    import math
+
+    from arcball_hid import wire
+    from arcball_hid.outputs import open_output
+    from arcball_hid.outputs.opentrack import datagram_for
+    from arcball_hid.outputs.osc import bundle_for
+    from arcball_hid.reports import Orientation
+
+    o = Orientation(t_us=123_456_789, device="bench", q=(math.cos(0.3), math.sin(0.3), 0.0, 0.0), dragging=True,
+                    arc=((0.0, 0.0, 1.0), (0.0, 0.2, 0.98)))
+
+    def best(fn) -> float:
+        runs = []
+        for _ in range(5):
+            t = time.process_time()
+            fn()
+            runs.append((time.process_time() - t) / n * 1e6)
+        return min(runs)
+
+    out: dict[str, float] = {"socket line (peer)": best(lambda: [wire.encode_orientation(o, k) for k in range(n)])}
+
+    async def udp(url: str, encode) -> float:
+        output = open_output(url)
+        await output._open()
+        sock = output._sock
+        try:
+            return best(lambda: [sock.send(encode(o)) for _ in range(n)])
+        finally:
+            await output._close()
+
+    async def mqtt() -> float:
+        output = open_output(f"mqtt://127.0.0.1:{broker_port}/bench?host=persend")
+        await output._open()
+        try:
+            runs = []
+            for _ in range(5):
+                t = time.process_time()
+                await output._send([o] * n)
+                runs.append((time.process_time() - t) / n * 1e6)
+            return min(runs)
+        finally:
+            await output._close()
+
+    out["osc bundle"] = asyncio.run(udp(f"osc://127.0.0.1:{osc_port}/bench", lambda x: bundle_for(x, "/bench")))
+    out["opentrack datagram"] = asyncio.run(udp(f"opentrack://127.0.0.1:{ot_port}", datagram_for))
+    out["mqtt publish"] = asyncio.run(mqtt())
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--load-seconds", type=float, default=4.0, help="one load trial (default 4)")
@@ -98,6 +157,7 @@ def main() -> int:
     ap.add_argument("--up-seconds", type=float, default=3.0, help="broker-down phase: time before the stop")
     ap.add_argument("--down-seconds", type=float, default=6.0, help="broker-down phase: time after the stop")
     ap.add_argument("--full-rate", action="store_true", help="outputs at every read (rate=0) instead of their defaults")
+    ap.add_argument("--sends", type=int, default=2000, help="per-send phase: sends per run (default 2000)")
     ap.add_argument("--pause-ms", type=int, default=1)
     ap.add_argument("--monitor-step-us", type=int, default=1000)
     args = ap.parse_args()
@@ -112,6 +172,7 @@ def main() -> int:
         osc_port, ot_port = json.loads(sink.stdout.readline())
         outputs = [f"{broker.url}/bench?host=bench{amp}", f"osc://127.0.0.1:{osc_port}/bench{rate_q}",
                    f"opentrack://127.0.0.1:{ot_port}{rate_q}"]
+        sends = per_send(broker.port, osc_port, ot_port, args.sends)
         (m_plain, l_plain), (m_out, l_out) = bl.open_pty(tmp, "ttyPLAIN"), bl.open_pty(tmp, "ttyOUT")
         fw_plain, fw_out = bl.Firmware("plain", m_plain), bl.Firmware("outputs", m_out)
         procs = []
@@ -172,6 +233,10 @@ def main() -> int:
         errors_log = (tmp / "outputs.log").read_text(errors="replace")
 
     print(f"machine: {os.cpu_count()} CPUs, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} at the end")
+    peer = sends["socket line (peer)"]
+    print(f"per send, CPU us (best of 5 x {args.sends}; x = ratio to the socket's one line per orientation):")
+    for name, us in sends.items():
+        print(f"  {name:<20} {us:7.2f} us  x{us / peer:.1f}")
     print(f"load: {args.load_rate} Hz input, {args.load_subscribers} full-rate subscribers, "
           f"{args.load_seconds:g} s per trial, {args.rounds} trials per daemon alternating; outputs: "
           f"{', '.join(o.split('?')[0] for o in outputs)} ({'rate=0' if args.full_rate else 'default rates'})")
