@@ -34,7 +34,7 @@ import aiomqtt
 
 from arcball_hid import wire
 from arcball_hid.errors import OutputError
-from arcball_hid.outputs import _mqtt_conn as conn
+from arcball_hid.outputs import mqtt_broker as conn
 
 GRAMMAR = ("mqtt[s]://[USER[:PASSWORD]@]BROKER[:PORT][/PREFIX][?host=NAME&protocol=5|3.1.1"
            "&password_file=PATH&ca=PATH&cert=PATH&key=PATH]")

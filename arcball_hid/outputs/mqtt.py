@@ -1,7 +1,7 @@
 """``mqtt://[USER[:PASSWORD]@]BROKER[:PORT][/PREFIX][?...]``: publish to an MQTT broker (aiomqtt).
 
 For the distributed case: devices on several machines, consumers on others,
-one broker as the bus.  Topics (``_mqtt_conn`` has the layout) under
+one broker as the bus.  Topics (``mqtt_broker`` has the layout) under
 ``PREFIX/HOST`` (PREFIX default ``arcball``, HOST this machine's name):
 
 * ``.../DEVICE/orientation``: the socket protocol's orientation message as
@@ -43,7 +43,7 @@ import aiomqtt
 
 from arcball_hid import wire
 from arcball_hid.errors import OutputError
-from arcball_hid.outputs import _mqtt_conn as conn
+from arcball_hid.outputs import mqtt_broker as conn
 from arcball_hid.outputs.base import Output, OutputUnavailable, parse_bool
 from arcball_hid.reports import Orientation
 
