@@ -15,6 +15,7 @@ import io
 import os
 import shutil
 import socket
+import sys
 import time
 
 import evdev
@@ -58,6 +59,7 @@ async def run_script(source, script):
 
 def install_hid(monkeypatch, devices):
     world = HidWorld(devices)
+    monkeypatch.setattr(hidraw_module, "HIDAPI_MODULES", ("hid",))  # the fakes stand in for module hid
     monkeypatch.setattr(hid, "enumerate", world.enumerate)
     monkeypatch.setattr(hid, "device", world.device)
     return world
@@ -511,3 +513,13 @@ def test_usb_without_a_libusb_backend_says_what_to_install(monkeypatch):
     source = open_source("usb:047d:1002")
     with pytest.raises(SourceError, match="libusb-1.0"):
         asyncio.run(source._connect())
+
+
+def test_hidapi_on_linux_is_its_hidraw_backend():
+    # hidapi's wheels build module "hid" on libusb; its paths ("1-1:1.0") are no hidraw
+    # node, so hid: would never read the node (seen in the kernel tier).
+    module = hidraw_module.hidapi()
+    if sys.platform.startswith("linux"):
+        assert module.__name__ == "hidraw"
+    else:
+        assert module.__name__ == "hid"

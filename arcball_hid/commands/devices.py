@@ -55,9 +55,8 @@ def _accessible(node: str) -> bool:
 
 def hid_entries() -> list[Entry]:
     """One entry per hidraw node that hidapi enumerates."""
-    try:
-        import hid
-    except ImportError:
+    hid = hidraw_source.hidapi()
+    if hid is None:
         return []
     by_path: dict[str, list[dict]] = {}
     for e in hid.enumerate():

@@ -28,8 +28,10 @@ from __future__ import annotations
 import abc
 import asyncio
 import contextlib
+import importlib
 import os
 import re
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -207,12 +209,28 @@ def parse_ids(text: str, url: str, grammar: str) -> tuple[int, int, str]:
     return int(match.group(1), 16), int(match.group(2), 16), match.group(3) or ""
 
 
+# hidapi's wheels carry two modules: ``hidraw``, its Linux hidraw backend (enumerate() names
+# /dev/hidrawN nodes, which this module then reads itself), and ``hid``, which on Linux is the
+# libusb backend (paths like "1-1:1.0"; opening one detaches the kernel driver).  A real kernel
+# showed ``hid`` alone never finds a node, so on Linux ``hidraw`` comes first.
+HIDAPI_MODULES = ("hidraw", "hid") if sys.platform.startswith("linux") else ("hid",)
+
+
+def hidapi():
+    """hidapi's module (see HIDAPI_MODULES), or None when hidapi is not installed."""
+    for name in HIDAPI_MODULES:
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    return None
+
+
 def _hid():
-    try:
-        import hid
-    except ImportError as exc:
-        raise SourceError(f"hidapi is not installed ({exc}); pip install hidapi") from None
-    return hid
+    module = hidapi()
+    if module is None:
+        raise SourceError("hidapi is not installed; pip install hidapi")
+    return module
 
 
 def _may_open(node: str) -> bool:
