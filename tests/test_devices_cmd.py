@@ -13,7 +13,7 @@ import json
 import evdev
 import hid
 from devices import DATA, load_hex
-from devices.fakes import FakeEvdevNode, FakeHid, FakeInputDevice, HidWorld
+from devices.fakes import AbsInfo, FakeEvdevNode, FakeHid, FakeInputDevice, HidWorld
 
 from arcball_hid.cli import main
 from arcball_hid.commands import devices as devices_cmd
@@ -32,6 +32,7 @@ def setup(monkeypatch, tmp_path):
         FakeHid(b"/dev/hidraw2", 0x046D, 0xC31C, KEYBOARD, usage=6, manufacturer="Logitech", product="Keyboard"),
     ]
     world = HidWorld(fakes)
+    monkeypatch.setattr(hidraw_module, "HIDAPI_MODULES", ("hid",))  # the fakes stand in for module hid
     monkeypatch.setattr(hid, "enumerate", world.enumerate)
     for f in fakes:
         node = tmp_path / f.path.decode().rsplit("/", 1)[1] / "device"
@@ -83,7 +84,22 @@ def test_json_and_all(monkeypatch, tmp_path, capsys):
     assert by_spec["evdev:/dev/input/event4"]["usage"] == "other"
 
 
+def test_an_evdev_tablet_is_a_tablet_with_x_and_y(monkeypatch, tmp_path, capsys):
+    # python-evdev's capabilities() lists EV_ABS as (code, AbsInfo) pairs unless absinfo=False;
+    # QEMU's usb-tablet under a real kernel was listed as an "encoder" with only its wheel.
+    setup(monkeypatch, tmp_path)
+    span = AbsInfo(value=0, min=0, max=32767, fuzz=0, flat=0, resolution=0)
+    tablet = FakeEvdevNode("/dev/input/event7", "QEMU QEMU USB Tablet", {1: [0x110], 2: [8], 3: [(0, span), (1, span)]},
+                           vendor=0x0627, product=0x0001)
+    FakeInputDevice.nodes[tablet.path] = tablet
+    assert main(["devices", "--json"]) == 0
+    by_spec = {e["spec"]: e for e in map(json.loads, capsys.readouterr().out.splitlines())}
+    assert (by_spec["evdev:/dev/input/event7"]["usage"], by_spec["evdev:/dev/input/event7"]["pointer"]) == \
+        ("tablet", "wheel, x, y")
+
+
 def test_nothing_found(monkeypatch, capsys):
+    monkeypatch.setattr(hidraw_module, "HIDAPI_MODULES", ("hid",))
     monkeypatch.setattr(hid, "enumerate", lambda *a: [])
     monkeypatch.setattr(evdev, "list_devices", lambda: [])
     assert main(["devices"]) == 0

@@ -130,7 +130,7 @@ def evdev_entries() -> list[Entry]:
                              reason=f"cannot open: {exc.strerror or exc}"))
             continue
         else:
-            caps = dev.capabilities()
+            caps = dev.capabilities(absinfo=False)  # codes only: with absinfo, EV_ABS holds (code, AbsInfo) pairs
             rel, absolute = list(caps.get(EV_REL, [])), list(caps.get(EV_ABS, []))
             name, vid, pid = dev.name, dev.info.vendor, dev.info.product
             dev.close()

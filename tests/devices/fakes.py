@@ -237,7 +237,10 @@ class FakeInputDevice:
         self.info = DeviceInfoTuple(3, node.vendor, node.product, 0x111)
 
     def capabilities(self, verbose: bool = False, absinfo: bool = True) -> dict:
-        return self.node.caps
+        if absinfo:
+            return self.node.caps
+        # As python-evdev: without absinfo, EV_ABS lists bare codes.
+        return {t: [c[0] if isinstance(c, tuple) else c for c in codes] for t, codes in self.node.caps.items()}
 
     def active_keys(self) -> list[int]:
         return sorted(self.node.keys_down)
