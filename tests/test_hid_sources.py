@@ -34,6 +34,7 @@ from arcball_hid.reports import RawReport
 from arcball_hid.sources import hidraw as hidraw_module
 from arcball_hid.sources import open_source
 from arcball_hid.sources.base import Connected, Disconnected, Source
+from arcball_hid.sources.evdev import EvdevSource
 
 MS = load_hex(DATA / "descriptors" / "microsoft-optical-mouse-tilt-wheel.hex")[0]
 KENSINGTON = load_hex(DATA / "descriptors" / "kensington-expert-mouse-pro-trackball.hex")[0]
@@ -454,6 +455,29 @@ def test_evdev_syn_dropped_resyncs_and_is_counted(monkeypatch):
     reports = [decoder.decode(e) for e in seen if isinstance(e, RawReport)]
     assert [(r.buttons, r.dx) for r in reports] == [((3,), 0), ((3,), 2)]
     assert source.counters["dropped"] == 1 and node.grabs == 0
+
+
+def test_evdev_frame_times_are_the_kernels_event_times(monkeypatch):
+    # Two frames the kernel stamped 12 ms apart, read in one go: each report keeps its own time.
+    node = evdev_mouse()
+    node.push((2, 0, 1), (0, 0, 0), (2, 0, 2), (0, 0, 0), t_us=5_000_000)
+    node.batches[0][2:] = [evdev.InputEvent(5, 12_000, 2, 0, 2), evdev.InputEvent(5, 12_000, 0, 0, 0)]
+    install_evdev(monkeypatch, [node])
+    monkeypatch.setattr(EvdevSource, "kernel_clock", staticmethod(lambda dev: True))
+    seen = asyncio.run(run_script(open_source("evdev:/dev/input/event5"),
+                                  lambda e, s: sum(isinstance(x, RawReport) for x in s) == 2))
+    assert [e.t_us for e in seen if isinstance(e, RawReport)] == [5_000_000, 5_012_000]
+
+
+def test_evdev_without_the_clock_ioctl_stamps_the_read_time(monkeypatch):
+    node = evdev_mouse()
+    node.push((2, 0, 1), (0, 0, 0))  # stamped 0: not CLOCK_MONOTONIC, so not used
+    install_evdev(monkeypatch, [node])
+    before = time.monotonic_ns() // 1000
+    seen = asyncio.run(run_script(open_source("evdev:/dev/input/event5"),
+                                  lambda e, s: any(isinstance(x, RawReport) for x in s)))
+    (report,) = [e for e in seen if isinstance(e, RawReport)]
+    assert before <= report.t_us <= time.monotonic_ns() // 1000
 
 
 def test_evdev_unplug_reconnect_permission_and_tablet(monkeypatch):

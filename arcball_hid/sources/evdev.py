@@ -18,6 +18,12 @@ from BTN_LEFT..BTN_TASK, or BTN_TOUCH/BTN_STYLUS/BTN_STYLUS2 as 1-3 on tablets,
 9-16 from BTN_0..BTN_7), then one signed 32-bit little-endian value per axis,
 in the order of ``REL_AXES`` then ``ABS_AXES``.
 
+Frame times are the kernel's: the fd is switched to CLOCK_MONOTONIC (EVIOCSCLOCKID,
+the clock of ``time.monotonic_ns``) and each report carries its SYN_REPORT's time,
+when the kernel took the event, not when this process got around to reading it
+(a backlog read at once keeps its spacing).  Where the ioctl fails the read time
+is used.
+
 SYN_DROPPED (the kernel's buffer overflowed): events since the last
 SYN_REPORT and up to the next are discarded (motion in them is lost), button
 and absolute state are re-read from the device and sent in a report with no
@@ -28,6 +34,7 @@ raises SourceGone; ``events()`` reopens the node when it comes back.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import struct
 import time
@@ -46,6 +53,7 @@ REL_WHEEL_HI_RES, REL_HWHEEL_HI_RES = 11, 12
 ABS_X, ABS_Y, ABS_Z, ABS_RX, ABS_RY, ABS_RZ, ABS_WHEEL = 0, 1, 2, 3, 4, 5, 8
 BTN_0, BTN_LEFT, BTN_TOUCH, BTN_STYLUS, BTN_STYLUS2 = 0x100, 0x110, 0x14A, 0x14B, 0x14C
 HI_RES_PER_DETENT = 120  # the kernel's unit for REL_*_HI_RES
+EVIOCSCLOCKID = 0x400445A0  # _IOW('E', 0xa0, int), linux/input.h: the clock of this fd's event times
 
 # (evdev code, HID usage) in report order; wheels get their hi-res code when the device has it.
 REL_AXES = ((REL_X, hut.GD_X), (REL_Y, hut.GD_Y), (REL_WHEEL, hut.GD_WHEEL), (REL_HWHEEL, hut.AC_PAN),
@@ -138,10 +146,22 @@ def _flag(text: str) -> bool:
     return text in ("1", "true")
 
 
+def use_monotonic_clock(dev) -> bool:
+    """Have the kernel stamp this fd's events with CLOCK_MONOTONIC; False where it cannot."""
+    try:
+        fcntl.ioctl(dev.fd, EVIOCSCLOCKID, struct.pack("i", time.CLOCK_MONOTONIC))
+    except (AttributeError, OSError, TypeError):
+        return False
+    return True
+
+
 class EvdevSource(Source):
     SCHEME = "evdev"
     GRAMMAR = "evdev:/dev/input/eventN[?grab=1]"
     OPTIONS = {"grab": _flag}
+    #: Switches the device's event clock to CLOCK_MONOTONIC (a class attribute so tests,
+    #: whose fake devices have no fd, can say whether it took).
+    kernel_clock = staticmethod(use_monotonic_clock)
 
     def __init__(self, url: str) -> None:
         super().__init__(url)
@@ -171,6 +191,7 @@ class EvdevSource(Source):
             dev.close()
             raise SourceError(f"{self.url!r}: cannot grab {node} (another program holds it?): {exc}") from None
         self._dev = dev
+        self._kernel_time = self.kernel_clock(dev)
         self._format = struct.Struct(f"<H{len(self._axes)}i")
         self._rel = {code: 0 for kind, code in self._axes if kind == "rel"}
         self._abs = {code: 0 for kind, code in self._axes if kind == "abs"}
@@ -211,7 +232,8 @@ class EvdevSource(Source):
                         if self._dropping:
                             self._dropping = False
                             self._resync()  # this frame then carries the re-read state and no motion
-                        out.append(RawReport(time.monotonic_ns() // 1000, self._pack()))
+                        t_us = ev.sec * 1_000_000 + ev.usec if self._kernel_time else time.monotonic_ns() // 1000
+                        out.append(RawReport(t_us, self._pack()))
                         for code in self._rel:
                             self._rel[code] = 0
                 elif self._dropping:

@@ -217,8 +217,10 @@ class FakeEvdevNode:
         self.grabbed = False
         self.grabs = 0
 
-    def push(self, *events: tuple[int, int, int]) -> None:
-        self.batches.append([evdev.InputEvent(0, 0, t, c, v) for t, c, v in events])
+    def push(self, *events: tuple[int, int, int], t_us: int = 0) -> None:
+        """One batch of (type, code, value), all stamped ``t_us`` as the kernel stamps a frame."""
+        sec, usec = divmod(t_us, 1_000_000)
+        self.batches.append([evdev.InputEvent(sec, usec, t, c, v) for t, c, v in events])
 
 
 class FakeInputDevice:
