@@ -12,6 +12,9 @@ Rules (the XDG Base Directory spec, as every desktop daemon reads it):
   ``~/.config/arcball-hid/config.toml`` (read by ``run`` when it exists and no
   ``--config`` is given).
 
+``default_socket_path`` raises ArcballHidError (a message, not a traceback) when
+it would need the temp dir and there is none usable.
+
 Both functions take the environment as an argument (default ``os.environ``) so
 tests never need to patch the process environment.  Nothing here touches the
 file system; ``ensure_private_dir`` is the one helper that does, for the server.
@@ -25,6 +28,8 @@ import stat
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+
+from arcball_hid.errors import ArcballHidError
 
 SOCKET_ENV = "ARCBALL_HID_SOCKET"
 SOCKET_NAME = "arcball-hid.sock"
@@ -46,7 +51,7 @@ def default_socket_path(environ: Mapping[str, str] | None = None) -> Path:
     runtime = env.get("XDG_RUNTIME_DIR", "")
     if runtime:
         return Path(runtime) / SOCKET_NAME
-    return Path(tempfile.gettempdir()) / f"arcball-hid-{_uid()}" / SOCKET_NAME
+    return _fallback_socket_dir() / SOCKET_NAME
 
 
 def default_state_path(environ: Mapping[str, str] | None = None) -> Path:
@@ -81,8 +86,21 @@ def parse_hostport(text: str, *, default_host: str = "") -> tuple[str, int]:
     return host, int(port)
 
 
+def _fallback_dir_name() -> str:
+    return f"arcball-hid-{_uid()}"
+
+
 def _fallback_socket_dir() -> Path:
-    return Path(tempfile.gettempdir()) / f"arcball-hid-{_uid()}"
+    """The per-user directory under the temp dir.  Raises ArcballHidError when there is no
+    usable temp dir (a read-only /tmp and no TMPDIR), so only call it when it is needed."""
+    try:
+        tmp = tempfile.gettempdir()
+    except FileNotFoundError as exc:
+        raise ArcballHidError(
+            f"no socket path: neither {SOCKET_ENV} nor XDG_RUNTIME_DIR is set, and the fallback under "
+            f"the temp dir is not usable ({exc}); set one of them or pass --socket PATH"
+        ) from None
+    return Path(tmp) / _fallback_dir_name()
 
 
 def ensure_private_dir(path: Path) -> None:
@@ -96,7 +114,9 @@ def ensure_private_dir(path: Path) -> None:
     parent = path.parent
     if not parent.exists():
         parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-    if parent == _fallback_socket_dir() and hasattr(os, "getuid"):
+    # The name first: the fallback itself is computed only for a directory that may be it
+    # (with --socket given and a read-only /tmp, computing it would fail for nothing).
+    if parent.name == _fallback_dir_name() and hasattr(os, "getuid") and parent == _fallback_socket_dir():
         st = os.lstat(parent)
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:
             raise PermissionError(

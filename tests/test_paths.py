@@ -88,3 +88,42 @@ def test_parse_hostport_default_host():
     assert parse_hostport(":7878", default_host="127.0.0.1") == ("127.0.0.1", 7878)
     with pytest.raises(ValueError):
         parse_hostport("nohost", default_host="127.0.0.1")
+
+
+def _no_usable_temp_dir():
+    # What tempfile.gettempdir raises when no candidate is writable (a read-only /tmp, no TMPDIR).
+    raise FileNotFoundError(2, "No usable temporary directory found in ['/tmp', '/var/tmp', '/usr/tmp', '/']")
+
+
+def test_an_explicit_socket_needs_no_temp_dir(tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "gettempdir", _no_usable_temp_dir)
+    ensure_private_dir(tmp_path / "run" / "ab.sock")  # used to compute the fallback anyway, and fail
+    assert (tmp_path / "run").is_dir()
+
+
+def test_no_temp_dir_and_no_socket_is_a_message(monkeypatch):
+    import tempfile
+
+    from arcball_hid.errors import ArcballHidError
+
+    monkeypatch.setattr(tempfile, "gettempdir", _no_usable_temp_dir)
+    with pytest.raises(ArcballHidError, match="XDG_RUNTIME_DIR.*--socket PATH"):
+        default_socket_path({})
+
+
+def test_run_with_socket_starts_without_temp_dir_and_without_one_says_why(tmp_path, monkeypatch, capsys):
+    import tempfile
+
+    from arcball_hid.cli import main
+
+    monkeypatch.setattr(tempfile, "gettempdir", _no_usable_temp_dir)
+    for key in ("ARCBALL_HID_SOCKET", "XDG_RUNTIME_DIR"):
+        monkeypatch.delenv(key, raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    state = str(tmp_path / "state.json")
+    assert main(["run", "--socket", str(tmp_path / "ab.sock"), "--state", state, "--duration", "0.3"]) == 0
+    assert main(["run", "--state", state, "--duration", "0.3"]) == 1
+    err = capsys.readouterr().err
+    assert "arcball-hid: no socket path" in err and "Traceback" not in err
