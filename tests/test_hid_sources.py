@@ -107,6 +107,31 @@ def test_hid_source_picks_the_pointer_interface_and_the_serial(monkeypatch):
     assert seen[0].info.phys == "/dev/hidraw1"
 
 
+def test_hid_source_waits_for_its_pointer_and_never_takes_the_keyboard_with_its_ids(monkeypatch):
+    # QEMU's usb-kbd and usb-mouse are both 0627:0001: while the mouse is unplugged the
+    # keyboard is the only match, and "else the first" must not take it (a real kernel did).
+    keyboard = FakeHid(b"/dev/hidraw0", 0x0627, 0x0001, KEYBOARD, usage=6, queue=[b"\x00"])
+    mouse = FakeHid(b"/dev/hidraw1", 0x0627, 0x0001, MS, queue=[b"\x11\x01\x05\xfb\x00\x00"])
+    install_hid(monkeypatch, [keyboard, mouse])
+    source = open_source("hid:0627:0001")
+    source.RECONNECT_DELAY_S = 0.01
+    waits = []
+
+    def script(event, seen):
+        if isinstance(event, RawReport) and mouse.present and len(seen) < 5:
+            mouse.present = False  # unplugged: the read fails, then only the keyboard matches
+        if isinstance(event, Disconnected) and "no pointer interface" in event.reason:
+            waits.append(event.reason)
+            if len(waits) == 3:
+                mouse.present = True
+                mouse.queue.append(b"\x11\x00\x07\x00\x00\x00")
+        return sum(isinstance(e, RawReport) for e in seen) == 2
+
+    seen = asyncio.run(run_script(source, script))
+    assert [e.info.phys for e in seen if isinstance(e, Connected)] == ["/dev/hidraw1", "/dev/hidraw1"]
+    assert keyboard.opens == 0 and "0627:0001" in waits[0]
+
+
 class HidrawNodes:
     """A Linux hidraw world for the direct reads: sysfs entries in a tmp dir (the real
     layout: ``hidrawN/device/report_descriptor`` and ``uevent``) and, standing in for

@@ -17,6 +17,8 @@
   reads are nonblocking, and when nothing is queued ``_read`` sleeps 1 ms
   (hidapi exposes no file descriptor to wait on), so a report waits at most
   about 1 ms and an 8 kHz device is read in batches.
+* ``hid:`` takes a non-pointer interface only if it never found a pointer one: a
+  pointer that is unplugged is waited for, not replaced by a keyboard with its ids.
 * A read error (unplugged) raises SourceGone; ``events()`` reopens the device
   when it comes back.  Opening fails with a message that names the node and,
   when the node exists but is not readable, points to the udev rule
@@ -373,6 +375,7 @@ class HidSource(_HidapiSource):
     def __init__(self, url: str) -> None:
         super().__init__(url)
         self.vendor_id, self.product_id, self.serial = parse_ids(self.path, url, self.GRAMMAR)
+        self._had_pointer = False  # once a pointer interface was opened, only a pointer will do
 
     def _find(self) -> dict:
         entries = _hid().enumerate(self.vendor_id, self.product_id)
@@ -384,7 +387,16 @@ class HidSource(_HidapiSource):
             raise SourceGone(f"{self.url!r}: no HID device {self.vendor_id:04x}:{self.product_id:04x}"
                              + (f" with serial {self.serial!r}" if self.serial else "") + " is connected")
         pointers = [e for e in entries if is_pointer_entry(e)]
-        return (pointers or entries)[0]
+        if pointers:
+            self._had_pointer = True
+            return pointers[0]
+        if self._had_pointer:
+            # It was a pointer: while it is unplugged, another interface with the same ids (QEMU's
+            # keyboard shares its mouse's 0627:0001) is not it, and taking that one would keep
+            # the source on it after the pointer is back (seen on a real kernel).
+            raise SourceGone(f"{self.url!r}: no pointer interface of {self.vendor_id:04x}:{self.product_id:04x} "
+                             f"is connected ({len(entries)} other interface(s) with these ids)")
+        return entries[0]
 
 
 class HidrawSource(_HidapiSource):
