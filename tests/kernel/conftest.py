@@ -22,6 +22,7 @@ import image
 from guest import ROOT, Guest
 
 # QEMU device ids used by the tests: the QOM ids QMP input and hotplug name.
+TEST_TIMEOUT_S = 600
 SHARED_DEVICES = [("usb-mouse", "mouse0"), ("usb-tablet", "tablet0"), ("usb-kbd", "kbd0")]
 
 
@@ -30,6 +31,8 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if Path(str(item.fspath)).is_relative_to(here):
             item.add_marker(pytest.mark.kernel)
+            # pytest-timeout counts fixture set-up: a boot on a loaded machine comes first
+            item.add_marker(pytest.mark.timeout(TEST_TIMEOUT_S))
 
 
 @pytest.fixture(scope="session")
@@ -61,6 +64,7 @@ class GuestFactory:
 
     def boot(self, devices: list[tuple[str, str]]) -> Guest:
         run = Path(tempfile.mkdtemp(prefix="abk-"))
+        run.chmod(0o755)  # the share is inside: a daemon run as another user reads its config there
         g = Guest(self.img, run, devices)
         self.guests.append((g, run))
         return g.start()
@@ -81,6 +85,14 @@ def shared_guest(kernel_image):
         yield factory.boot(SHARED_DEVICES)
     finally:
         factory.close()
+
+
+@pytest.fixture(scope="session")
+def nodes(shared_guest):
+    """The shared guest's HID devices by HID_NAME (its hidraw and event nodes, serial, ids)."""
+    from kernel_helpers import hid_nodes
+
+    return hid_nodes(shared_guest)
 
 
 @pytest.fixture

@@ -49,6 +49,8 @@ STAGE2 = """#!/bin/sh
 # Stage 2, in the chroot of the host's root: the agent (PID 1 from here on) and the bridge.
 export PATH={venv}:/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 export HOME=/run TMPDIR=/run LANG=C.UTF-8
+# The agent imports numpy before it forks commands: no BLAS threads in a process that forks.
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 cd /run
 mkdir -p -m 1777 {run}
 echo "stage2: uptime $(cut -d' ' -f1 /proc/uptime)"
@@ -84,6 +86,7 @@ class Guest:
         self._client: Client | None = None
         self.daemon: Daemon | None = None
         self._daemons = 0
+        self._logs = 0
         self.boot_s = 0.0
         self.qmp_display: dict[str, str] = {}  # pointer's QOM id -> the display its console is
 
@@ -235,6 +238,20 @@ class Guest:
     def spawn(self, argv: list[str], log: Path, **kw) -> int:
         return self.agent("spawn", argv=argv, log=str(log), **kw)["pid"]
 
+    def cli(self, argv: list[str], timeout: float = 120.0, **kw) -> tuple[int, str]:
+        """``arcball-hid ARGV`` in the guest (forked by the agent): (rc, stdout and stderr)."""
+        log = self.share / f"cli-{self._next_log()}.log"
+        r = self.agent("cli", timeout=timeout, argv=argv, log=str(log), wait=True, **kw)
+        return r["rc"], r["out"]
+
+    def cli_spawn(self, argv: list[str], log: Path, **kw) -> int:
+        """``arcball-hid ARGV`` in the background (forked by the agent); its output to ``log``."""
+        return self.agent("cli", argv=argv, log=str(log), **kw)["pid"]
+
+    def _next_log(self) -> int:
+        self._logs += 1
+        return self._logs
+
     def kill(self, pid: int, sig: int = signal.SIGTERM, timeout: float = 60.0) -> int | None:
         self.agent("signal", pid=pid, sig=int(sig))
         return self.agent("wait", timeout=timeout + 10, pid=pid, limit=timeout)["rc"]
@@ -253,10 +270,8 @@ class Guest:
         self._daemons += 1
         n = self._daemons
         log = self.share / f"daemon-{n}.log"
-        prefix = ["setpriv", f"--reuid={user}", f"--regid={user}", "--clear-groups"] if user is not None else []
-        argv = [*prefix, str(VENV_BIN / "arcball-hid"), "run", *args, "--socket", GUEST_SOCKET,
-                "--state", f"{GUEST_RUN}/state-{n}.json"]
-        self.daemon = Daemon(self.spawn(argv, log, unset=["TMPDIR"]), log)
+        argv = ["run", *args, "--socket", GUEST_SOCKET, "--state", f"{GUEST_RUN}/state-{n}.json"]
+        self.daemon = Daemon(self.cli_spawn(argv, log, unset=["TMPDIR"], user=user), log)
         self.daemon.args = (tuple(args), user)
         return self.daemon
 
@@ -274,10 +289,25 @@ class Guest:
             self.daemon = None
 
     def client(self, timeout: float = DAEMON_TIMEOUT_S) -> Client:
-        """The project's Client on the daemon in the guest (waits for its hello)."""
+        """The project's Client on the daemon in the guest (waits for its hello; fails at
+        once, with its log, if the daemon exits instead)."""
         self.close_client()
-        c = Client(str(self.run_dir / "ab.sock"), timeout=timeout)
-        c.connect()
+        deadline = time.monotonic() + timeout
+        while True:
+            c = Client(str(self.run_dir / "ab.sock"), timeout=5.0)
+            try:
+                c.connect()
+                break
+            except TimeoutError:
+                c.close()  # the bridge starts over when the host end goes
+            if self.daemon is not None:
+                rc = self.agent("wait", pid=self.daemon.pid, limit=0)["rc"]
+                if rc is not None:
+                    log = self.daemon.log_text()
+                    self.daemon = None
+                    raise GuestError(f"the daemon exited with {rc} before serving:\n{log}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no daemon hello through the bridge in {timeout:.0f} s")
         c.timeout = 30.0
         self._client = c
         return c

@@ -22,6 +22,7 @@ MOUSE_COUNTS_PER_RADIUS = 2000
 TABLET_MID = 0x7FFF // 2  # the tracker's middle of the logical range 0..32767
 TABLET_COUNTS_PER_RADIUS = 0x7FFF / 2  # half the shorter side (physical range = logical)
 SAME_ROTATION_RAD = 1e-6  # the daemon publishes q to 12 decimals; the math is the same
+IDENTITY_Q = (1.0, 0.0, 0.0, 0.0)
 WAIT_S = 60.0  # generous: the guest shares two cores with other test runs
 
 
@@ -160,3 +161,22 @@ def wait_orientation(client: Client, device: str, q, timeout: float = WAIT_S) ->
             raise AssertionError(f"{device}: orientation {got}, expected {tuple(q)} "
                                  f"({quat_angle(got, q):.3g} rad apart) after {timeout:.0f} s")
         time.sleep(0.1)
+
+
+MOUSE_READERS, TABLET_READERS = ("mh", "mi", "me"), ("th", "ti", "te")
+
+
+def pointer_daemon(guest, nodes: dict[str, HidNode], mouse_grab: int, tablet_grab: int) -> Client:
+    """A client of the shared guest's daemon that reads the mouse and the tablet three ways
+    each (hidraw node, hid: through hidapi, evdev node) and the keyboard two ways."""
+    m, t, k = nodes[MOUSE], nodes[TABLET], nodes[KEYBOARD]
+    config = write_config(guest, f"pointers-{mouse_grab}{tablet_grab}.toml", {
+        "mh": (f"hidraw:{m.hidraw}", "mouse"), "mi": (m.hid_spec, "mouse"),
+        "me": (f"evdev:{m.event}?grab={mouse_grab}", "mouse"),
+        "th": (f"hidraw:{t.hidraw}", "tablet"), "ti": (t.hid_spec, "tablet"),
+        "te": (f"evdev:{t.event}?grab={tablet_grab}", "tablet"),
+        "kh": (f"hidraw:{k.hidraw}", "mouse"), "ke": (f"evdev:{k.event}?grab=0", "mouse"),
+    })
+    client = guest.ensure_daemon(["--config", str(config)])
+    wait_connected(client, MOUSE_READERS + TABLET_READERS)
+    return client

@@ -12,34 +12,16 @@ from __future__ import annotations
 import pytest
 
 from kernel_helpers import (
-    KEYBOARD, MOUSE, TABLET, devices_by_name, hid_nodes, mouse_ball, mouse_drag, predict, tablet_ball,
-    tablet_drag, wait_connected, wait_orientation, write_config,
+    MOUSE, MOUSE_READERS, TABLET, TABLET_READERS, devices_by_name, mouse_ball, mouse_drag,
+    pointer_daemon, predict, tablet_ball, tablet_drag, wait_orientation,
 )
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
-MOUSE_READERS, TABLET_READERS = ("mh", "mi", "me"), ("th", "ti", "te")
-
-
-@pytest.fixture(scope="module")
-def nodes(shared_guest):
-    return hid_nodes(shared_guest)
 
 
 @pytest.fixture(scope="module", params=[(1, 0), (0, 1)], ids=["mouse-grabbed", "tablet-grabbed"])
 def pointers(request, shared_guest, nodes):
-    """A client of a daemon reading the mouse and the tablet three ways each, and the keyboard."""
-    mouse_grab, tablet_grab = request.param
-    m, t, k = nodes[MOUSE], nodes[TABLET], nodes[KEYBOARD]
-    config = write_config(shared_guest, f"pointers-{mouse_grab}{tablet_grab}.toml", {
-        "mh": (f"hidraw:{m.hidraw}", "mouse"), "mi": (m.hid_spec, "mouse"),
-        "me": (f"evdev:{m.event}?grab={mouse_grab}", "mouse"),
-        "th": (f"hidraw:{t.hidraw}", "tablet"), "ti": (t.hid_spec, "tablet"),
-        "te": (f"evdev:{t.event}?grab={tablet_grab}", "tablet"),
-        "kh": (f"hidraw:{k.hidraw}", "mouse"), "ke": (f"evdev:{k.event}?grab=0", "mouse"),
-    })
-    client = shared_guest.ensure_daemon(["--config", str(config)])
-    wait_connected(client, MOUSE_READERS + TABLET_READERS)
-    return client
+    return pointer_daemon(shared_guest, nodes, *request.param)
 
 
 def test_a_mouse_drag_turns_every_reader_as_the_arcball_predicts(shared_guest, pointers):
