@@ -101,7 +101,7 @@ class Guest:
         # QEMU activated last.  (One usb-mouse and one usb-tablet at a time.)
         displays = ["-device", "VGA,id=display0", "-device", "secondary-vga,id=display1"]
         return [
-            "qemu-system-x86_64", "-accel", "tcg", "-cpu", "max", "-m", "256", "-smp", "1",
+            "qemu-system-x86_64", "-accel", "tcg", "-cpu", "max", "-m", "384", "-smp", "1",
             "-nodefaults", "-no-user-config", "-no-reboot", "-display", "none",
             *displays,
             "-machine", "pc,i8042=off,vmport=off,hpet=off,smbus=off",
@@ -234,9 +234,6 @@ class Guest:
 
     def read(self, path: str) -> str:
         return self.agent("read", path=path)["text"]
-
-    def spawn(self, argv: list[str], log: Path, **kw) -> int:
-        return self.agent("spawn", argv=argv, log=str(log), **kw)["pid"]
 
     def cli(self, argv: list[str], timeout: float = 120.0, **kw) -> tuple[int, str]:
         """``arcball-hid ARGV`` in the guest (forked by the agent): (rc, stdout and stderr)."""

@@ -1,10 +1,10 @@
 """Guest side: run the host's requests on the virtio-serial port named ``agent`` (stdlib only).
 
 One JSON object a line each way, ``{"id": N, "op": ...}`` in, ``{"id": N, ...}`` out.
-Ops: ``ping``; ``run`` (argv, limit in s, env, unset, cwd: wait, give rc/out/err); ``spawn`` (argv,
-log, env: start in the background, give pid); ``signal`` (pid, sig); ``wait`` (pid,
-limit: reap, give rc, or null if it still runs); ``fds`` (pid: the open descriptors,
-from /proc/PID/fd); ``read`` (path: a file's text, for sysfs).
+Ops: ``ping``; ``run`` (argv, limit in s, env, unset, cwd: a program, waited for: rc/out/err);
+``cli`` (below); ``signal`` (pid, sig); ``wait`` (pid, limit: reap a ``cli`` child, give rc,
+or null if it still runs); ``fds`` (pid: the open descriptors, from /proc/PID/fd);
+``read`` (path: a file's text, for sysfs).
 
 ``cli`` (argv, log, unset, env, user, cwd, wait) runs ``arcball-hid ARGV`` forked from
 this process, which imported the package once at start: under TCG a Python start
@@ -12,12 +12,11 @@ with numpy costs 5-10 s, a fork a few milliseconds.  The child is the command as
 entry point runs it (``arcball_hid.cli.main``), with its own environment, user and
 working directory, and tempfile's cached temp dir cleared (the parent never asked for
 one; a command must find its own).  ``wait`` true: give rc/out (stdout+stderr, from
-``log``) when it ends; else give pid, like ``spawn``.
+``log``) when it ends; else give its pid at once.
 
 Why an agent and not one script per test: hotplug, permissions and fd counts need
 steps in the guest between QMP steps on the host.  Everything it runs is the host's
-own binaries (the chroot is the host's root), so ``setpriv``, ``chmod``, ``setfacl``
-and ``arcball-hid`` are all there.  Blocking reads, no polling loops: under TCG a
+own binaries (the chroot is the host's root), so ``chmod``, ``chgrp`` and ``od`` are there.  Blocking reads, no polling loops: under TCG a
 busy guest process costs the daemon its CPU.
 """
 import glob
@@ -30,7 +29,7 @@ import tempfile
 import time
 import traceback
 
-children = {}
+children = set()  # pids of the commands forked by cli, until reaped
 
 
 def find_port(name):
@@ -104,17 +103,11 @@ def handle(req):
         except subprocess.TimeoutExpired as exc:
             return {"rc": None, "out": exc.stdout or "", "err": "timeout"}
         return {"rc": p.returncode, "out": p.stdout, "err": p.stderr}
-    if op == "spawn":
-        log = open(req["log"], "ab", buffering=0)
-        p = subprocess.Popen(req["argv"], stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env)
-        log.close()
-        children[p.pid] = p
-        return {"pid": p.pid}
     if op == "cli":
         pid = fork_cli(req["argv"], req["log"], req.get("unset", []), req.get("env", {}), req.get("user"),
                        req.get("cwd"))
         if not req.get("wait"):
-            children[pid] = pid
+            children.add(pid)
             return {"pid": pid}
         rc = exit_code(os.waitpid(pid, 0)[1])
         with open(req["log"], "rb") as f:
@@ -123,25 +116,18 @@ def handle(req):
         os.kill(req["pid"], req.get("sig", signal.SIGTERM))
         return {}
     if op == "wait":
-        p = children.get(req["pid"])
-        if p is None:
+        pid = req["pid"]
+        if pid not in children:
             return {"rc": None, "error": "not a child"}
-        if isinstance(p, int):  # forked by cli
-            deadline = time.monotonic() + req.get("limit", 30)
-            while True:
-                done, status = os.waitpid(p, os.WNOHANG)
-                if done:
-                    del children[p]
-                    return {"rc": exit_code(status)}
-                if time.monotonic() >= deadline:
-                    return {"rc": None}
-                time.sleep(0.05)
-        try:
-            rc = p.wait(req.get("limit", 30))
-        except subprocess.TimeoutExpired:
-            return {"rc": None}
-        del children[req["pid"]]
-        return {"rc": rc}
+        deadline = time.monotonic() + req.get("limit", 30)
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                children.discard(pid)
+                return {"rc": exit_code(status)}
+            if time.monotonic() >= deadline:
+                return {"rc": None}
+            time.sleep(0.05)
     if op == "fds":
         path = "/proc/%d/fd" % req["pid"]
         return {"fds": {n: os.readlink(os.path.join(path, n)) for n in os.listdir(path)}}
