@@ -150,6 +150,12 @@ def wait_connected(client: Client, names, timeout: float = WAIT_S) -> dict[str, 
                         f"connected: {names}", timeout)
 
 
+def same_rotation(*qs) -> bool:
+    """All within SAME_ROTATION_RAD of the first (readers of one device may take the daemon's
+    row or batch path, equal to the last bits only when no backlog built up)."""
+    return all(quat_angle(qs[0], q) < SAME_ROTATION_RAD for q in qs[1:])
+
+
 def wait_orientation(client: Client, device: str, q, timeout: float = WAIT_S) -> tuple:
     """Poll ``get`` until the device's orientation is ``q``; fail with how far it is."""
     deadline = time.monotonic() + timeout

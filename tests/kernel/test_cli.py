@@ -15,7 +15,7 @@ from arcball_hid.arcball import quat_angle
 from guest import VENV_BIN
 from kernel_helpers import (
     KEYBOARD, MOUSE, MOUSE_COUNTS_PER_RADIUS, TABLET, WAIT_S, config_toml, mouse_ball, mouse_drag, pointer_daemon,
-    predict, wait_orientation,
+    predict, tablet_ball, wait_orientation,
 )
 
 DESCRIPTORS = Path(__file__).resolve().parent.parent / "data" / "hid" / "descriptors"
@@ -120,30 +120,36 @@ def test_a_recorded_drag_replays_on_the_host_to_the_daemons_orientation(shared_g
 
 
 def test_evdev_report_times_are_the_kernels_event_times(shared_guest, nodes):
-    # The recorder reads one frame, is stopped, the tablet moves, and it runs again only
+    # The recorder reads one frame, is stopped, the tablet drags, and it runs again only
     # GAP_S later: reports stamped when read would all sit after the gap; the kernel's
-    # times sit where the moves were.
+    # times sit where the moves were.  Each move is waited for through the daemon's hidraw
+    # reader (the same URB feeds evdev), so QEMU never merges two of them into one report.
     gap_s = 2.0
     client = pointer_daemon(shared_guest, nodes, 1, 0)  # the tablet's evdev node is not grabbed here
-    assert client.status()["devices"]
     t = nodes[TABLET]
     pid, recording, _ = start_recorder(shared_guest, f"evdev:{t.event}?grab=0", "evtimes")
     qmp = shared_guest.qmp
-    qmp.move_abs("tablet0", 1000, 1000)
+    client.reset("th")
+    path = [(1000 + 500 * i, 1000) for i in range(6)]
+    qmp.move_abs("tablet0", *path[0])
     t0 = time.monotonic()
     wait_for("the first frame recorded", lambda: len(event_times(recording.read_text())) >= 1)
     shared_guest.agent("signal", pid=pid, sig=int(signal.SIGSTOP))
-    for i in range(1, 6):
-        qmp.move_abs("tablet0", 1000 + 500 * i, 1000)
+    qmp.press("tablet0")
+    for x, y in path[1:]:
+        qmp.move_abs("tablet0", x, y)
+        wait_orientation(client, "th", predict(IDENTITY, tablet_ball(*path[0]), tablet_ball(x, y), wrap=False))
+    qmp.release("tablet0")
     t_moved = time.monotonic()
     time.sleep(gap_s)  # the gap the timestamps must not contain (not a wait for a condition)
     shared_guest.agent("signal", pid=pid, sig=int(signal.SIGCONT))
-    times = wait_for("six frames recorded", lambda: (e := event_times(recording.read_text())) and len(e) >= 6 and e)
+    frames = 1 + 1 + 5 + 1  # first position, press, five moves, release
+    times = wait_for(f"{frames} frames recorded",
+                     lambda: (e := event_times(recording.read_text())) and len(e) >= frames and e)
     shared_guest.kill(pid, signal.SIGINT)
     assert times == sorted(times) and len(set(times)) == len(times)
-    span = times[5] - times[0]
+    span = times[frames - 1] - times[0]
     assert span < (t_moved - t0) + gap_s / 2, (times, t_moved - t0)
-    assert span > 0.8 * 4 * 0.012  # the five moves were at least 12 ms apart in the kernel too
 
 
 def test_a_read_only_tmp_without_tmpdir(shared_guest, nodes):

@@ -13,7 +13,7 @@ import pytest
 
 from kernel_helpers import (
     MOUSE, MOUSE_READERS, TABLET, TABLET_READERS, devices_by_name, mouse_ball, mouse_drag,
-    pointer_daemon, predict, tablet_ball, tablet_drag, wait_orientation,
+    pointer_daemon, predict, same_rotation, tablet_ball, tablet_drag, wait_orientation,
 )
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
@@ -32,8 +32,8 @@ def test_a_mouse_drag_turns_every_reader_as_the_arcball_predicts(shared_guest, p
     expected = predict(IDENTITY, mouse_ball(0, 0), mouse_ball(x, y), wrap=True)
     got = {name: wait_orientation(pointers, name, expected) for name in MOUSE_READERS}
     assert got["mh"][2] > 0.2  # a real turn about +y (dragged right), not a no-op that matched
-    # hidraw, hidapi and evdev read one device: the same orientation to the last decimal
-    assert got["mh"] == got["mi"] == got["me"]
+    # hidraw, hidapi and evdev read one device: the same orientation
+    assert same_rotation(got["mh"], got["mi"], got["me"])
 
 
 def test_a_tablet_drag_turns_every_reader_as_the_arcball_predicts(shared_guest, pointers):
@@ -44,7 +44,7 @@ def test_a_tablet_drag_turns_every_reader_as_the_arcball_predicts(shared_guest, 
     expected = predict(IDENTITY, tablet_ball(*path[0]), tablet_ball(*path[-1]), wrap=False)
     got = {name: wait_orientation(pointers, name, expected) for name in TABLET_READERS}
     assert got["th"][2] > 0.1 and got["th"][1] < -0.05  # right about +y, up about -x
-    assert got["th"] == got["ti"] == got["te"]
+    assert same_rotation(got["th"], got["ti"], got["te"])
 
 
 def test_ids_and_names_are_the_uevents(pointers, nodes):

@@ -68,8 +68,9 @@ def test_unplug_replug_on_another_node_and_no_leaks(fresh_guests, record_propert
     devs = wait_devices(client, state_is("m", "disconnected"), "disconnected")
     noticed = time.monotonic() - t0
     assert noticed < NOTICE_BOUND_S
-    assert "read failed" in devs["m"]["reason"]
-    assert tuple(client.get("m").q) == tuple(client.get("m").q)  # the same connection still answers
+    # the read that failed, or (status polled after the first retry) the pointer it waits for
+    assert "read failed" in devs["m"]["reason"] or "no pointer interface" in devs["m"]["reason"]
+    assert quat_angle(client.get("m").q, q1) < SAME_ROTATION_RAD  # kept, on the same connection
 
     # A keyboard takes the free node first, so the mouse comes back on another number
     g.device_add("usb-kbd", "kbd1")

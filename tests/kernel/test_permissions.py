@@ -6,7 +6,7 @@ has the access the rule gives, the same daemon opens it by itself."""
 from __future__ import annotations
 
 from kernel_helpers import (
-    IDENTITY_Q, MOUSE, mouse_ball, mouse_drag, predict, wait_devices, wait_orientation, write_config,
+    IDENTITY_Q, MOUSE, mouse_ball, mouse_drag, predict, same_rotation, wait_devices, wait_orientation, write_config,
 )
 
 NOBODY = 65534  # uid and gid of nobody/nogroup in the host's passwd, which the guest shares
@@ -36,7 +36,7 @@ def test_an_unprivileged_daemon_points_to_the_udev_rule_and_opens_the_node_once_
             client.reset(name)
         x, y = mouse_drag(g.qmp, "mouse0", [(20, 20)] * 20)
         expected = predict(IDENTITY_Q, mouse_ball(0, 0), mouse_ball(x, y), wrap=True)
-        assert wait_orientation(client, "mh", expected) == wait_orientation(client, "me", expected)
+        assert same_rotation(wait_orientation(client, "mh", expected), wait_orientation(client, "me", expected))
     finally:
         for node in (m.hidraw, m.event):  # the shared guest's other tests expect the kernel's modes
             g.run(["chgrp", "0", node])
