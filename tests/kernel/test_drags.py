@@ -47,6 +47,15 @@ def test_a_tablet_drag_turns_every_reader_as_the_arcball_predicts(shared_guest, 
     assert same_rotation(got["th"], got["ti"], got["te"])
 
 
+def test_hid_reads_the_hidraw_node_that_hidapi_enumerates(shared_guest, pointers, nodes):
+    # hidapi's hidraw backend names the node; the source then reads it itself: the daemon
+    # holds each pointer's node twice (hidraw: and hid:), and no libusb device file.
+    held = list(shared_guest.fds(shared_guest.daemon.pid).values())
+    for node in (nodes[MOUSE], nodes[TABLET]):
+        assert held.count(node.hidraw) == 2, held
+    assert not [path for path in held if path.startswith("/dev/bus/usb")]
+
+
 def test_ids_and_names_are_the_uevents(pointers, nodes):
     devices = devices_by_name(pointers)
     for node, names in ((nodes[MOUSE], MOUSE_READERS), (nodes[TABLET], TABLET_READERS)):
