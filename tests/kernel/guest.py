@@ -19,6 +19,7 @@ client is closed before a daemon is replaced.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -60,7 +61,7 @@ exec {python} {here}/guest_agent.py > {share}/agent.log 2>&1
 
 
 class GuestError(RuntimeError):
-    pass
+    """The guest, its agent or a daemon in it did not do what was asked (the message says what)."""
 
 
 class Daemon:
@@ -184,10 +185,8 @@ class Guest:
     def stop(self) -> None:
         self.close_client()
         if self.qmp is not None:
-            try:
+            with contextlib.suppress(OSError, ConnectionError, TimeoutError):  # QEMU gone already: wait() reaps it
                 self.qmp.command("quit")
-            except (OSError, ConnectionError, TimeoutError):
-                pass  # QEMU is gone already; wait() below reaps it
             self.qmp.close()
             self.qmp = None
         if self._agent is not None:

@@ -37,10 +37,11 @@ def find_port(name):
         for d in glob.glob("/sys/class/virtio-ports/*"):
             try:
                 with open(d + "/name") as f:
-                    if f.read().strip() == name:
-                        return "/dev/" + os.path.basename(d)
-            except OSError:
-                pass
+                    found = f.read().strip()
+            except OSError:  # a port still being set up has no name yet: look again below
+                continue
+            if found == name:
+                return "/dev/" + os.path.basename(d)
         time.sleep(0.05)
     raise SystemExit("agent: no virtio port named %r" % name)
 

@@ -21,7 +21,7 @@ ABS_MAX = 0x7FFF  # QEMU's absolute axis range (INPUT_EVENT_ABS_MAX)
 
 
 class QmpError(RuntimeError):
-    pass
+    """QEMU answered a command with an error (its class and description in the message)."""
 
 
 class Qmp:
