@@ -38,6 +38,20 @@ def replug_mouse(g, client) -> tuple[float, float]:
     return noticed, time.monotonic() - t1
 
 
+def held_fds(g, pid: int, timeout: float = WAIT_S) -> list[str]:
+    """What the daemon holds for good: its descriptors once two listings 0.5 s apart agree
+    and no state-file write is in flight (its temp file), not what a moment's work opened."""
+    deadline = time.monotonic() + timeout
+    last = None
+    while True:
+        now = sorted(g.fds(pid).values())
+        if now == last and not any(path.endswith(".tmp") for path in now):
+            return now
+        assert time.monotonic() < deadline, f"the daemon's descriptors never settled: {now}"
+        last = now
+        time.sleep(0.5)
+
+
 def stream_until(client, q, timeout: float = WAIT_S):
     """Read the subscription until a message carries ``q``."""
     deadline = time.monotonic() + timeout
@@ -91,10 +105,10 @@ def test_unplug_replug_on_another_node_and_no_leaks(fresh_guests, record_propert
     q2 = predict(q1, mouse_ball(0, 0), mouse_ball(x, y), wrap=True)
     stream_until(client, q2)  # and the subscriber that saw the unplug sees it
 
-    fds_before = g.fds(pid)
+    fds_before = held_fds(g, pid)
     times = [replug_mouse(g, client) for _ in range(REPLUGS)]
-    fds_after = g.fds(pid)
-    assert sorted(fds_after.values()) == sorted(fds_before.values()), (fds_before, fds_after)
+    fds_after = held_fds(g, pid)
+    assert fds_after == fds_before
     assert devices_by_name(client)["m"]["transport"]["connects"] == 2 + REPLUGS
     wait_orientation(client, "m", q2)
     for key, value in (("notice_s", noticed), ("reconnect_s", reconnect),
