@@ -17,6 +17,8 @@
   reads are nonblocking, and when nothing is queued ``_read`` sleeps 1 ms
   (hidapi exposes no file descriptor to wait on), so a report waits at most
   about 1 ms and an 8 kHz device is read in batches.
+* ``hid:`` takes a non-pointer interface only if it never found a pointer one: a
+  pointer that is unplugged is waited for, not replaced by a keyboard with its ids.
 * A read error (unplugged) raises SourceGone; ``events()`` reopens the device
   when it comes back.  Opening fails with a message that names the node and,
   when the node exists but is not readable, points to the udev rule
@@ -28,9 +30,11 @@ from __future__ import annotations
 import abc
 import asyncio
 import contextlib
+import importlib
 import os
 import re
 import select
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -185,12 +189,28 @@ def is_pointer_entry(entry: dict) -> bool:
     return usage in POINTER_USAGES or entry.get("usage_page") == hut.DIGITIZERS
 
 
+# hidapi's wheels carry two modules: ``hidraw``, its Linux hidraw backend (enumerate() names
+# /dev/hidrawN nodes, which this module then reads itself), and ``hid``, which on Linux is the
+# libusb backend (paths like "1-1:1.0"; opening one detaches the kernel driver).  A real kernel
+# showed ``hid`` alone never finds a node, so on Linux ``hidraw`` comes first.
+HIDAPI_MODULES = ("hidraw", "hid") if sys.platform.startswith("linux") else ("hid",)
+
+
+def hidapi():
+    """hidapi's module (see HIDAPI_MODULES), or None when hidapi is not installed."""
+    for name in HIDAPI_MODULES:
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    return None
+
+
 def _hid():
-    try:
-        import hid
-    except ImportError as exc:
-        raise SourceError(f"hidapi is not installed ({exc}); pip install hidapi") from None
-    return hid
+    module = hidapi()
+    if module is None:
+        raise SourceError("hidapi is not installed; pip install hidapi")
+    return module
 
 
 def _may_open(node: str) -> bool:
@@ -339,6 +359,7 @@ class HidSource(_HidapiSource):
     def __init__(self, url: str) -> None:
         super().__init__(url)
         self.vendor_id, self.product_id, self.serial = parse_ids(self.path, url, self.GRAMMAR)
+        self._had_pointer = False  # once a pointer interface was opened, only a pointer will do
 
     def _find(self) -> dict:
         entries = _hid().enumerate(self.vendor_id, self.product_id)
@@ -350,7 +371,16 @@ class HidSource(_HidapiSource):
             raise SourceGone(f"{self.url!r}: no HID device {self.vendor_id:04x}:{self.product_id:04x}"
                              + (f" with serial {self.serial!r}" if self.serial else "") + " is connected")
         pointers = [e for e in entries if is_pointer_entry(e)]
-        return (pointers or entries)[0]
+        if pointers:
+            self._had_pointer = True
+            return pointers[0]
+        if self._had_pointer:
+            # It was a pointer: while it is unplugged, another interface with the same ids (QEMU's
+            # keyboard shares its mouse's 0627:0001) is not it, and taking that one would keep
+            # the source on it after the pointer is back (seen on a real kernel).
+            raise SourceGone(f"{self.url!r}: no pointer interface of {self.vendor_id:04x}:{self.product_id:04x} "
+                             f"is connected ({len(entries)} other interface(s) with these ids)")
+        return entries[0]
 
 
 class HidrawSource(_HidapiSource):

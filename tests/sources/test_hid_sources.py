@@ -15,6 +15,7 @@ import io
 import os
 import shutil
 import socket
+import sys
 import time
 
 import hid
@@ -32,6 +33,7 @@ from arcball_hid.reports import RawReport
 from arcball_hid.sources import hidraw as hidraw_module
 from arcball_hid.sources import open_source
 from arcball_hid.sources.base import Connected, Disconnected, Source
+from arcball_hid.sources.evdev import EvdevSource
 
 MS = load_hex(DATA / "descriptors" / "microsoft-optical-mouse-tilt-wheel.hex")[0]
 KENSINGTON = load_hex(DATA / "descriptors" / "kensington-expert-mouse-pro-trackball.hex")[0]
@@ -69,6 +71,7 @@ async def run_script(source, script):
 
 def install_hid(monkeypatch, devices):
     world = HidWorld(devices)
+    monkeypatch.setattr(hidraw_module, "HIDAPI_MODULES", ("hid",))  # the fakes stand in for module hid
     monkeypatch.setattr(hid, "enumerate", world.enumerate)
     monkeypatch.setattr(hid, "device", world.device)
     return world
@@ -113,6 +116,31 @@ def test_hid_source_picks_the_pointer_interface_and_the_serial(monkeypatch):
     assert seen[0].info.phys == "/dev/hidraw3"
     seen = asyncio.run(run_script(open_source("hid:047d:1002?interface=0"), lambda e, s: True))
     assert seen[0].info.phys == "/dev/hidraw1"
+
+
+def test_hid_source_waits_for_its_pointer_and_never_takes_the_keyboard_with_its_ids(monkeypatch):
+    # QEMU's usb-kbd and usb-mouse are both 0627:0001: while the mouse is unplugged the
+    # keyboard is the only match, and "else the first" must not take it (a real kernel did).
+    keyboard = FakeHid(b"/dev/hidraw0", 0x0627, 0x0001, KEYBOARD, usage=6, queue=[b"\x00"])
+    mouse = FakeHid(b"/dev/hidraw1", 0x0627, 0x0001, MS, queue=[b"\x11\x01\x05\xfb\x00\x00"])
+    install_hid(monkeypatch, [keyboard, mouse])
+    source = open_source("hid:0627:0001")
+    source.RECONNECT_DELAY_S = 0.01
+    waits = []
+
+    def script(event, seen):
+        if isinstance(event, RawReport) and mouse.present and len(seen) < 5:
+            mouse.present = False  # unplugged: the read fails, then only the keyboard matches
+        if isinstance(event, Disconnected) and "no pointer interface" in event.reason:
+            waits.append(event.reason)
+            if len(waits) == 3:
+                mouse.present = True
+                mouse.queue.append(b"\x11\x00\x07\x00\x00\x00")
+        return sum(isinstance(e, RawReport) for e in seen) == 2
+
+    seen = asyncio.run(run_script(source, script))
+    assert [e.info.phys for e in seen if isinstance(e, Connected)] == ["/dev/hidraw1", "/dev/hidraw1"]
+    assert keyboard.opens == 0 and "0627:0001" in waits[0]
 
 
 class HidrawNodes:
@@ -600,3 +628,13 @@ def test_usb_reports_queued_past_the_bound_drop_the_oldest_and_are_counted(monke
     got, counters = asyncio.run(asyncio.wait_for(body(), 20))
     assert [r.data for r in got] == packets[2:]
     assert counters["dropped"] == 2
+
+
+def test_hidapi_on_linux_is_its_hidraw_backend():
+    # hidapi's wheels build module "hid" on libusb; its paths ("1-1:1.0") are no hidraw
+    # node, so hid: would never read the node (seen in the kernel tier).
+    module = hidraw_module.hidapi()
+    if sys.platform.startswith("linux"):
+        assert module.__name__ == "hidraw"
+    else:
+        assert module.__name__ == "hid"
