@@ -49,6 +49,23 @@ def default_socket_path(environ: Mapping[str, str] | None = None) -> Path:
     return Path(tempfile.gettempdir()) / f"arcball-hid-{_uid()}" / SOCKET_NAME
 
 
+SPNAV_SOCKET_NAME = "spnav.sock"
+SPNAV_CLASSIC_SOCKET = "/var/run/spnav.sock"  # spacenavd's own, and libspnav's last resort
+
+
+def default_spnav_socket_path(environ: Mapping[str, str] | None = None) -> Path:
+    """Where the spacenavd-compatible socket goes by default: ``$XDG_RUNTIME_DIR/spnav.sock``.
+
+    libspnav finds it through ``SPNAV_SOCKET`` (docs/spnav.md); without
+    ``XDG_RUNTIME_DIR`` it sits beside our own socket in the private fallback directory.
+    """
+    env = os.environ if environ is None else environ
+    runtime = env.get("XDG_RUNTIME_DIR", "")
+    if runtime:
+        return Path(runtime) / SPNAV_SOCKET_NAME
+    return _fallback_socket_dir() / SPNAV_SOCKET_NAME
+
+
 def default_state_path(environ: Mapping[str, str] | None = None) -> Path:
     """The state file holding each device's last orientation, by default."""
     env = os.environ if environ is None else environ

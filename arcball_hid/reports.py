@@ -102,3 +102,21 @@ class Orientation:
     dragging: bool = False
     arc: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     axis: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Controls:
+    """A device's buttons and the relative wheel/dial counts of one report, beside its orientation.
+
+    The runner hands these to the outputs that want them (``Output.offer_controls``;
+    the spnav output makes button and translation events of them) when the set of
+    pressed buttons changed or a wheel or relative dial moved.  ``buttons`` is the
+    sorted tuple of pressed button numbers (1-based, as in ``PointerReport``);
+    ``axes`` the ``(name, counts)`` of each relative ``wheel``/``hwheel``/``dialN``
+    that moved in this report.
+    """
+
+    t_us: int
+    device: str
+    buttons: tuple[int, ...] = ()
+    axes: tuple[tuple[str, int], ...] = ()

@@ -27,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--socket", metavar="PATH", default="", help="Unix socket path (overrides the config)")
     parser.add_argument("--state", metavar="FILE", default="", help="state file (overrides the config)")
     parser.add_argument("--tcp", metavar="HOST:PORT", default="", help="also listen on TCP (loopback)")
+    parser.add_argument("--spnav", action="store_true",
+                        help="also serve libspnav programs on $XDG_RUNTIME_DIR/spnav.sock (see docs/spnav.md)")
     parser.add_argument("--show", action="store_true", help="also print the live orientation stream")
     parser.add_argument("--show-rate", type=float, default=10.0, metavar="HZ",
                         help="messages per second per device printed by --show (default: 10)")
@@ -49,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
         socket=args.socket,
         state_file=args.state,
         tcp=args.tcp,
+        spnav=args.spnav,
     )
     config = resolve_config(options)  # ConfigError -> exit 2 (cli.main)
     setup_logging(args.log_level or config.daemon.log_level, args.log_format)

@@ -17,6 +17,7 @@ from arcball_hid.config.loader import (
     Config,
     DaemonConfig,
     DeviceConfig,
+    SpnavConfig,
     config_from_dict,
     find_profile,
     load_config,
@@ -39,7 +40,7 @@ from arcball_hid.pointer.settings import (
 
 __all__ = [
     "BUILTIN_PROFILE_DIR", "CONFIG_DIR", "DEFAULT_CONFIG", "DEVICE_KEYS", "LOG_LEVELS", "PROFILE_KEYS",
-    "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "config_from_dict", "find_profile", "load_config",
+    "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "SpnavConfig", "config_from_dict", "find_profile", "load_config",
     "load_profile", "profile_dirs", "read_matches", "read_profile_file", "settings_docs",
     "AXIS_SETS", "DRAG_MODES", "ENCODER_FRAMES", "ConstraintSettings", "DragSettings", "EncoderSettings",
     "FilterSettings", "PointerSettings",

@@ -104,6 +104,38 @@ class DaemonConfig:
                 raise ValueError("tcp: host must be 127.0.0.1, ::1 or localhost unless tcp_allow_remote = true")
 
 
+# ---------------------------------------------------------------- spnav
+
+
+SPNAV_AXES = ("", "x", "y", "z", "-x", "-y", "-z")  # view-frame translation axes (spnav_motion)
+
+
+@dataclass(frozen=True, slots=True)
+class SpnavConfig:
+    """``[spnav]``: the spacenavd-compatible socket for libspnav programs (docs/spnav.md)."""
+
+    enabled: bool = setting(False, "serve spacenavd's protocol (also `arcball-hid run --spnav`)")
+    socket: str = setting("", "socket path; \"\" = $XDG_RUNTIME_DIR/spnav.sock (the classic one is "
+                          "/var/run/spnav.sock)")
+    socket_mode: int = setting(0o600, "permission bits of the socket file (spacenavd's is 0o777)",
+                               min=0, max=0o777)
+    device: str = setting("", "the device whose motion the socket sends; \"\" = the first device")
+    full_scale: float = setting(350.0, "the value sent at full_scale_dps (real devices give about 350)",
+                                min=1.0, max=1e6)
+    full_scale_dps: float = setting(180.0, "angular speed (degrees/s) that reaches full_scale",
+                                    min=0.0, max=1e6, min_exclusive=True)
+    stop_ms: int = setting(50, "a zero motion event after this long without motion", min=1, max=60_000)
+    wheel: str = setting("", "translation axis the wheel drives (x, y, z, -x, -y, -z; \"\" = none)",
+                         choices=SPNAV_AXES)
+    hwheel: str = setting("", "translation axis the horizontal wheel drives", choices=SPNAV_AXES)
+    dials: tuple[str, ...] = setting((), "translation axis of each relative dial (dial0, dial1, ...)",
+                                     choices=SPNAV_AXES)
+    translate_gain: float = setting(50.0, "translation (value x ms) per wheel or dial count",
+                                    min=-1e6, max=1e6)
+    max_events: int = setting(256, "events kept for a client that does not read (motion is merged)",
+                              min=2, max=65536)
+
+
 # ---------------------------------------------------------------- devices and the whole file
 
 
@@ -142,6 +174,7 @@ class Config:
 
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
     devices: tuple[DeviceConfig, ...] = ()
+    spnav: SpnavConfig = field(default_factory=SpnavConfig)
     path: str = field(default="", compare=False)
 
 
@@ -336,7 +369,7 @@ def load_profile(name: str, extra: tuple[str, ...] = ()) -> PointerSettings:
 
 # ---------------------------------------------------------------- the entry point
 
-TOP_KEYS = ("daemon", "device")
+TOP_KEYS = ("daemon", "device", "spnav")
 DEVICE_KEYS = ("name", "url", "profile")
 
 
@@ -414,7 +447,12 @@ def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
         devices.append(DeviceConfig(name=name, url=ident["url"], profile=profile, pointer=pointer,
                                     overrides=table, source_path=path, index=i,
                                     profile_dirs=daemon.profile_dirs))
-    return Config(daemon=daemon, devices=tuple(devices), path=path)
+    spnav = _build(SpnavConfig, data.get("spnav", {}), path, "spnav")
+    if spnav.device and spnav.device not in names:
+        raise ConfigError(f"got {spnav.device!r}, expected the name of a configured device "
+                          f"({', '.join(sorted(names)) or 'none configured'}) or \"\"", path=path,
+                          key="spnav.device")
+    return Config(daemon=daemon, devices=tuple(devices), path=path, spnav=spnav)
 
 
 def settings_docs(cls: type = PointerSettings, prefix: str = "") -> list[tuple[str, str, Any, str]]:

@@ -17,7 +17,7 @@ from arcball_hid.errors import OutputError
 from arcball_hid.outputs.base import Output
 
 # scheme -> module under arcball_hid.outputs that exports ``Output`` subclass ``OUTPUT``.
-SCHEMES: dict[str, str] = {}
+SCHEMES: dict[str, str] = {"spnav": "spnav"}
 
 
 def open_output(url: str, *, name: str = "") -> Output:

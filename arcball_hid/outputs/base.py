@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 from urllib.parse import SplitResult, parse_qsl, urlsplit
 
 from arcball_hid.errors import OutputError
-from arcball_hid.reports import Orientation
+from arcball_hid.reports import Controls, Orientation
 
 log = logging.getLogger("arcball_hid.outputs")
 
@@ -125,6 +125,14 @@ class Output(abc.ABC):
             took = True
         if took:
             self._wake.set()
+
+    def offer_controls(self, controls: Controls) -> None:
+        """A device's buttons or wheel/dial counts changed (see ``reports.Controls``).
+
+        Most outputs publish orientations only and ignore this; one that uses it
+        (spnav) must, like ``offer``, never block and never grow without bound.
+        """
+        del controls  # not used by an orientation-only output
 
     # -- lifecycle ---------------------------------------------------------------
     def start(self) -> None:

@@ -45,7 +45,7 @@ from arcball_hid.errors import ArcballHidError, ConfigError
 from arcball_hid.outputs.base import Output
 from arcball_hid.paths import default_config_path, default_socket_path, default_state_path
 from arcball_hid.quaternion import IDENTITY
-from arcball_hid.reports import Orientation
+from arcball_hid.reports import Controls, Orientation
 from arcball_hid.service import systemd
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
 from arcball_hid.service.server import Server
@@ -68,6 +68,7 @@ class Options:
     socket: str = ""
     state_file: str = ""
     tcp: str = ""
+    spnav: bool = False  # --spnav: serve the spacenavd-compatible socket ([spnav] enabled)
 
 
 def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
@@ -113,6 +114,8 @@ def resolve_config(options: Options) -> Config:
             daemon = replace(daemon, tcp=options.tcp)
         except ValueError as exc:
             raise ConfigError(str(exc), path="--tcp") from None
+    if options.spnav:
+        config = replace(config, spnav=replace(config.spnav, enabled=True))
     return replace(config, daemon=daemon)
 
 
@@ -171,6 +174,11 @@ class Daemon:
         last = batch[-1]
         self.state.update(last.device, last.q)
 
+    def publish_controls(self, controls: Controls) -> None:
+        """A runner's button/wheel changes (in order with its orientations): to the outputs."""
+        for output in self.outputs:
+            output.offer_controls(controls)
+
     def add_output(self, output: Output) -> None:
         """Publish to ``output`` too (started now if the daemon runs, else by ``start``)."""
         self.outputs.append(output)
@@ -207,6 +215,8 @@ class Daemon:
             await self.server.listen_tcp(host, port, allow_remote=self.config.daemon.tcp_allow_remote)
         for dev in self.config.devices:
             self._add_device(dev)
+        if self.config.spnav.enabled:
+            self.outputs.append(self._spnav_output())
         for output in self.outputs:
             output.start()
         self._started = True
@@ -224,9 +234,37 @@ class Daemon:
         )
         systemd.notify(f"READY=1\nSTATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
+    def _spnav_output(self) -> Output:
+        """The ``[spnav]`` socket as an output (docs/spnav.md), fed by its configured device."""
+        from urllib.parse import quote, urlencode
+
+        from arcball_hid.outputs.spnav import SpnavOutput
+
+        c = self.config.spnav
+        device = c.device or (self.config.devices[0].name if self.config.devices else "")
+        query = {"device": device, "full_scale": repr(c.full_scale), "full_scale_dps": repr(c.full_scale_dps),
+                 "stop_ms": str(c.stop_ms), "translate_gain": repr(c.translate_gain),
+                 "max_events": str(c.max_events), "mode": f"{c.socket_mode:o}"}
+        for key in ("wheel", "hwheel"):
+            if getattr(c, key):
+                query[key] = getattr(c, key)
+        if c.dials:
+            query["dials"] = ",".join(c.dials)
+        url = f"spnav:{quote(c.socket)}?{urlencode(query)}"
+        return SpnavOutput(url, name="spnav", describe=self._describe_device)
+
+    def _describe_device(self, name: str) -> dict[str, Any] | None:
+        """A device's status plus its button count, for the spnav device queries."""
+        runner = self.devices.get(name)
+        if runner is None:
+            return None
+        body = runner.status()
+        body["buttons"] = int(getattr(runner.decoder, "buttons", 0) or 0)
+        return body
+
     def _add_device(self, dev: DeviceConfig) -> None:
         q = self.state.orientations.get(dev.name, IDENTITY)
-        runner = DeviceRunner(dev, q, self.publish)
+        runner = DeviceRunner(dev, q, self.publish, self.publish_controls)
         self.devices[dev.name] = runner
         runner.start()
 

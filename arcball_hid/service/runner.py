@@ -5,7 +5,11 @@ The flow of one read::
     source read  ->  [RawReport, ...]  ->  PointerDecoder  ->  Pipeline  ->  [Orientation, ...]  ->  publish()
 
 ``publish`` is what the daemon hands in (the socket server, the outputs and
-the state file behind it); the runner knows none of them.  The reports of one
+the state file behind it); the runner knows none of them.  ``publish_controls``
+(optional) gets a ``Controls`` (buttons, wheel and relative dial counts) for
+each report where the buttons changed or such an axis moved, in order with the
+orientations: the orientations of earlier reports of the read are published
+first.  The reports of one
 read go through as one batch, inside the source's read callback when the
 source can push (``Source.deliver_to``), else as ``source.events()`` yields
 them.
@@ -26,7 +30,7 @@ from arcball_hid.errors import ConfigError, DescriptorError, SourceError
 from arcball_hid.hidspec.decode import PointerDecoder
 from arcball_hid.pointer.pipeline import Pipeline
 from arcball_hid.quaternion import IDENTITY
-from arcball_hid.reports import Orientation, RawReport
+from arcball_hid.reports import Controls, Orientation, PointerReport, RawReport
 from arcball_hid.sources import open_source
 from arcball_hid.sources.base import Connected, Disconnected, Source
 
@@ -49,9 +53,12 @@ class DeviceRunner:
     """
 
     def __init__(self, config: DeviceConfig, orientation: tuple[float, float, float, float],
-                 publish: Callable[[list[Orientation]], None]) -> None:
+                 publish: Callable[[list[Orientation]], None],
+                 publish_controls: Callable[[Controls], None] | None = None) -> None:
         self.config = config
         self.publish = publish  # every orientation the device produces, one list per read
+        self.publish_controls = publish_controls  # buttons and wheels, for outputs that want them
+        self._controls_buttons: tuple[int, ...] = ()
         self.name = config.name
         self.orientation = Orientation(t_us=0, device=self.name, q=orientation)
         self.state = "starting"
@@ -200,6 +207,13 @@ class DeviceRunner:
             counters["decoded"] += decoded
             counters["undecoded"] += len(raws) - decoded
             pipeline.feed_batch(columns, np.fromiter((raw.t_us for raw in raws), np.int64, len(raws)), published=out)
+            if self.publish_controls is not None:
+                # A backlog: its controls go after its orientations (the order within it is lost).
+                controls = self._controls_of_columns(columns, [raw.t_us for raw in raws])
+                if controls:
+                    self._flush(out)
+                    for c in controls:
+                        self.publish_controls(c)
         else:
             for raw in raws:
                 report = decoder.decode(raw)
@@ -207,13 +221,57 @@ class DeviceRunner:
                     counters["undecoded"] += 1
                     continue
                 counters["decoded"] += 1
+                if self.publish_controls is not None:
+                    c = self._controls_of(report)
+                    if c is not None:
+                        self._flush(out)  # the orientations before this report go first
+                        self.publish_controls(c)
                 o = pipeline.feed(report)
                 if o is not None:
                     out.append(o)
+        self._flush(out)
+
+    def _flush(self, out: list[Orientation]) -> None:
+        """Publish ``out`` (if anything) and empty it."""
         if out:
             self.orientation = out[-1]
-            counters["published"] += len(out)
-            self.publish(out)
+            self.counters["published"] += len(out)
+            self.publish(list(out))
+            out.clear()
+
+    def _controls_of(self, report: PointerReport) -> Controls | None:
+        """The Controls of one report, or None when no button changed and no wheel/dial moved."""
+        axes = []
+        if report.wheel:
+            axes.append(("wheel", report.wheel))
+        if report.hwheel:
+            axes.append(("hwheel", report.hwheel))
+        if report.dials and self.decoder is not None:
+            for i, v in enumerate(report.dials):
+                info = self.decoder.axes.get(f"dial{i}")
+                if v and info is not None and info.relative:
+                    axes.append((f"dial{i}", v))
+        if not axes and report.buttons == self._controls_buttons:
+            return None
+        self._controls_buttons = report.buttons
+        return Controls(t_us=report.t_us, device=self.name, buttons=report.buttons, axes=tuple(axes))
+
+    def _controls_of_columns(self, columns: Any, t_us: list[int]) -> list[Controls]:
+        """``_controls_of`` for a decode_batch read (only the rows that changed something)."""
+        valid = columns["valid"]
+        masks = columns.get("buttons")
+        names = [n for n in ("wheel", "hwheel") if n in columns]
+        names += [n for n in columns if n.startswith("dial") and self.decoder.axes[n].relative]
+        out = []
+        for i in np.flatnonzero(valid):
+            mask = int(masks[i]) if masks is not None else 0
+            buttons = tuple(b + 1 for b in range(mask.bit_length()) if mask >> b & 1)
+            axes = tuple((n, int(columns[n][i])) for n in names if columns[n][i])
+            if not axes and buttons == self._controls_buttons:
+                continue
+            self._controls_buttons = buttons
+            out.append(Controls(t_us=t_us[i], device=self.name, buttons=buttons, axes=axes))
+        return out
 
     def _source_lost(self) -> int:
         return int(self.source.counters.get("lost", 0)) if self.source is not None else 0
