@@ -87,6 +87,12 @@ class MotionMapper:
         self._dragging = False
         self._t_controls_us = 0
 
+    def seed(self, q: Sequence[float], t_us: int) -> None:
+        """Start from the device's orientation before its first published one (its restored state)."""
+        self._q = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        self._t_us = t_us
+        self._dragging = False
+
     def feed(self, o: Orientation) -> Step | None:
         """The step from the last orientation to ``o``; None for the first, a jump or no change."""
         q_old, t_old, dragged = self._q, self._t_us, self._dragging

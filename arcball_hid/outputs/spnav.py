@@ -283,6 +283,14 @@ class SpnavOutput(Output):
         )
 
     # -- lifecycle -------------------------------------------------------------------
+    def start(self) -> None:
+        # The first orientation the device publishes is already a step away from the one it
+        # started from (its restored state): take that one as the anchor, or the first step is lost.
+        info = self.describe(self._feeding) if (self.describe is not None and self._feeding) else None
+        if info and isinstance(info.get("q"), (list, tuple)) and len(info["q"]) == 4:
+            self.mapper.seed(info["q"], int(info.get("t_us", 0)))
+        super().start()
+
     async def _run(self) -> None:
         """The base loop's open-with-backoff, then the zero-event timer (no send loop: offer sends)."""
         delay = self.RECONNECT_MIN_S

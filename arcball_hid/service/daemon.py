@@ -260,6 +260,7 @@ class Daemon:
             return None
         body = runner.status()
         body["buttons"] = int(getattr(runner.decoder, "buttons", 0) or 0)
+        body["q"], body["t_us"] = list(runner.orientation.q), runner.orientation.t_us
         return body
 
     def _add_device(self, dev: DeviceConfig) -> None:

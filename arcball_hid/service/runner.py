@@ -169,6 +169,10 @@ class DeviceRunner:
         was = self.state
         self.state, self.reason = "disconnected", event.reason
         self.pipeline = None
+        if self._controls_buttons and self.publish_controls is not None:
+            # A device that went away holds no buttons: release them, or a program keeps one stuck.
+            self._controls_buttons = ()
+            self.publish_controls(Controls(t_us=self._last_t_us, device=self.name))
         if self._stopping:
             log.info("device=%s closed", self.name)
         elif was != "disconnected":

@@ -270,3 +270,20 @@ def test_sizes_whose_counts_per_radius_would_overflow_are_refused(tmp_path, key,
     path.write_text(f'[[device]]\nname = "ball"\nurl = "sim"\nprofile = "trackball"\n{key} = {value!r}\n')
     with pytest.raises(ConfigError, match="expected a value <="):
         load_config(path)
+
+
+def test_spnav_table_is_checked_and_documented(tmp_path):
+    from arcball_hid.config import SpnavConfig
+
+    text = (ROOT / "docs" / "config.md").read_text()
+    missing = [f.name for f in dataclasses.fields(SpnavConfig) if f"`spnav.{f.name}`" not in text]
+    assert not missing, missing
+    cfg = config.config_from_dict({"spnav": {"enabled": True, "wheel": "-z", "dials": ["x", "y"]},
+                                   "device": [{"name": "ball", "url": "sim"}]})
+    assert cfg.spnav.enabled and cfg.spnav.wheel == "-z" and cfg.spnav.dials == ("x", "y")
+    with pytest.raises(ConfigError, match=r"spnav\.wheel: got 'up', expected one of"):
+        config.config_from_dict({"spnav": {"wheel": "up"}})
+    with pytest.raises(ConfigError, match=r"spnav\.device: got 'nope', expected the name of a configured device"):
+        config.config_from_dict({"spnav": {"device": "nope"}, "device": [{"name": "ball", "url": "sim"}]})
+    with pytest.raises(ConfigError, match=r"spnav\.full_scale_dps: got 0\.0, expected a value > 0"):
+        config.config_from_dict({"spnav": {"full_scale_dps": 0}})
