@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib.util
 import math
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -21,6 +22,7 @@ ADDON = Path(__file__).resolve().parents[2] / "clients" / "blender" / "arcball_h
 def load(name):
     spec = importlib.util.spec_from_file_location(f"abh_blender_{name}", ADDON / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
@@ -58,7 +60,7 @@ def test_absolute_is_the_device_times_the_engage_offset_and_relative_turns_in_bo
 
 
 def test_the_view_turns_so_the_scene_turns_as_the_device_does_on_screen():
-    v0 = about((0.3, 0.4, 0.5), 70)  # some view rotation (view -> world)
+    v0 = about((0.3 / 0.7071067811865476, 0.4 / 0.7071067811865476, 0.5 / 0.7071067811865476), 70)  # a view (view -> world)
     q0, q = about((0, 1, 0), 5), about((0, 1, 0), 35)
     v = frames.view_rotation(q, q0, v0)
     point_world = (0.2, -0.7, 1.1)
