@@ -53,6 +53,9 @@ STRING_CHUNK = 24  # bytes of a string per 32-byte unit (data[0..5])
 STRING_CONT_BIT = 0x10000
 MAX_STRING = 4096  # longest client name we keep; longer ones are cut (spacenavd has no limit)
 MAX_REPLY_BYTES = 64 * EVENT_SIZE
+# libspnav waits 300 ms for the answer to its handshake (measured from its connect; we
+# count from our accept, which comes after it): answer only well within that.
+HANDSHAKE_DEADLINE_S = 0.2
 MAX_AXES = 64  # spacenavd's cfgfile.h limits for device-axis and button indexes
 MAX_BUTTONS = 64
 MAX_BNACT = 7
@@ -245,7 +248,7 @@ class SpnavConnection:
     ``data_to_send()`` and write all of it.  ``closing`` tells the adapter to close."""
 
     def __init__(self, answers: Callable[[], DeviceAnswers], config: SharedConfig, *,
-                 max_events: int = 256) -> None:
+                 max_events: int = 256, connected_at: float | None = None) -> None:
         self._answers = answers
         self.config = config
         self.max_events = max_events
@@ -264,12 +267,16 @@ class SpnavConnection:
         self._last_sent_us: int | None = None
         self.moving = False  # a non-zero motion went out since the last zero event
         self.overflowed = False
-        self.counters = {"requests": 0, "bad_requests": 0, "events": 0, "motion_conflated": 0,
+        self.connected_at = connected_at  # host seconds at accept (None: no handshake deadline)
+        self._now: float | None = None
+        self.counters = {"late_handshakes": 0, "requests": 0, "bad_requests": 0, "events": 0, "motion_conflated": 0,
                          "events_dropped": 0, "sensitivity_v0": 0}
 
     # -- bytes in ------------------------------------------------------------------
-    def receive_data(self, data: bytes) -> None:
-        """Feed what the socket read; replies (if any) are then in ``data_to_send()``."""
+    def receive_data(self, data: bytes, now: float | None = None) -> None:
+        """Feed what the socket read (``now``: host seconds, for the handshake deadline);
+        replies (if any) are then in ``data_to_send()``."""
+        self._now = now
         self._inbuf += data
         while True:
             if self.proto == 0:
@@ -293,6 +300,13 @@ class SpnavConnection:
         # A protocol-0 client sends 4-byte floats (its sensitivity); libspnav >= 0.3 first
         # sends this magic, which an old spacenavd would have read as a NaN float.
         if (word & 0xFFFFFF00) == ((REQ_TAG | REQ_CHANGE_PROTO) & 0xFFFFFF00):
+            if (self.connected_at is not None and self._now is not None
+                    and self._now - self.connected_at > HANDSHAKE_DEADLINE_S):
+                # libspnav gives up after 300 ms and goes on in protocol 0; an answer that
+                # reaches it later would shift every event by 4 bytes.  Too late to answer:
+                # stay in protocol 0, as an old spacenavd would (it read a NaN sensitivity).
+                self.counters["late_handshakes"] += 1
+                return
             wanted = word & 0xFF
             self.proto = min(wanted, MAX_PROTO_VER)
             reply = word if wanted <= MAX_PROTO_VER else (REQ_TAG | REQ_CHANGE_PROTO | MAX_PROTO_VER)

@@ -21,9 +21,9 @@ Rules (beside ``base.Output``'s):
   for a client that does not read; the write to a socket only goes as far
   as the transport's small buffer (``WRITE_HIGH``), so a client that never
   reads costs a bounded amount of memory and nobody else waits for it.
-* Device time is the orientations' ``t_us``; the zero event after
-  ``stop_ms`` without motion is timed on the host clock in this module's
-  task (the one place here that reads a clock).
+* Device time is the orientations' ``t_us``; the host clock (``clock``)
+  times the zero event after ``stop_ms`` without motion and the handshake
+  deadline (``spnav_protocol.HANDSHAKE_DEADLINE_S``), and is read only here.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ class _Client(asyncio.Protocol):
         self.transport = None
 
     def data_received(self, data: bytes) -> None:
-        self.conn.receive_data(data)
+        self.conn.receive_data(data, self.output.now())
         if self.conn.overflowed and self.transport is not None:
             log.warning("spnav client sends requests without reading the replies; closed")
             self.transport.close()
@@ -257,7 +257,11 @@ class SpnavOutput(Output):
 
     # -- connections -----------------------------------------------------------------
     def new_connection(self) -> SpnavConnection:
-        return SpnavConnection(self._answers, self.shared, max_events=self.max_events)
+        return SpnavConnection(self._answers, self.shared, max_events=self.max_events, connected_at=self.now())
+
+    def now(self) -> float:
+        """Host seconds (the output's clock), for the handshake deadline."""
+        return self._clock()
 
     def retire(self, conn: SpnavConnection) -> None:
         """Keep a closed connection's drop counts in the totals."""

@@ -266,3 +266,15 @@ def test_wheel_counts_map_to_the_configured_translation_axis():
     step = mapper.feed_controls(Controls(t_us=5000, device="d", axes=(("wheel", 3), ("hwheel", 2))))
     assert step.contrib[:3] == (-20.0, 0.0, -30.0)  # our +z (toward the viewer) is spacenavd's -z
     assert mapper.feed_controls(Controls(t_us=6000, device="d", buttons=(1,))) is None
+
+
+def test_a_handshake_answered_too_late_for_libspnav_stays_in_protocol_0():
+    """libspnav waits 300 ms, then goes on in protocol 0: a later answer would misalign every event."""
+    conn = SpnavConnection(lambda: ANSWERS, SharedConfig(), connected_at=10.0)
+    conn.receive_data(struct.pack("=i", REQ_TAG | REQ_CHANGE_PROTO | 1), now=10.35)
+    assert conn.proto == 0 and conn.data_to_send() == b"" and conn.counters["late_handshakes"] == 1
+    conn.receive_data(struct.pack("=f", 1.0), now=10.36)  # what libspnav sends after its timeout
+    assert conn.proto == 0 and conn.sensitivity == 1.0
+    prompt = SpnavConnection(lambda: ANSWERS, SharedConfig(), connected_at=10.0)
+    prompt.receive_data(struct.pack("=i", REQ_TAG | REQ_CHANGE_PROTO | 1), now=10.05)
+    assert prompt.proto == 1
