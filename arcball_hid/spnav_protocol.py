@@ -564,10 +564,12 @@ class SpnavConnection:
         # period: device milliseconds since the last motion event this client got, from the
         # floor of both times, so the periods of a run add up to its device time exactly.
         prev = self._last_sent_us
-        if prev is None or prev > m.t_last_us or m.t_first_us < prev - 1_000_000:
-            prev = m.t_first_us  # first event, or the device's clock restarted
+        if prev is None or m.t_last_us < prev - 1_000_000:
+            prev = m.t_first_us  # first event, or the device's clock restarted (a reconnect)
         period = max(0, m.t_last_us // 1000 - prev // 1000)
-        self._last_sent_us = m.t_last_us
+        # Never back: a tick's orientation is stamped with an estimate of the device's time
+        # that reports queued during a stall can undercut; going back would count that span twice.
+        self._last_sent_us = max(prev, m.t_last_us)
         dt_ms = max((m.t_last_us - m.t_first_us) / 1000.0, 1e-3)
         values = []
         for i in range(6):

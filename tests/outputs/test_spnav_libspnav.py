@@ -77,13 +77,22 @@ class Lines:
 
 
 def start_client(binary: Path, sock: Path, *args: str) -> Lines:
+    """A libspnav client in protocol 1.  libspnav waits 300 ms for the handshake's answer and the
+    daemon does not answer later than 200 ms after the accept (docs/spnav.md); on a machine so
+    loaded that it missed that, the client is in protocol 0: that case is tested on its own
+    (Proto0Client), here the client connects again (at most 5 times)."""
     env = {"SPNAV_SOCKET": str(sock), "PATH": "/usr/bin:/bin"}
-    proc = subprocess.Popen([str(binary), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=env)
-    lines = Lines(proc)
-    poll(lambda: "ready" in lines.lines or proc.poll() is not None, what="the libspnav client ready")
-    assert "ready" in lines.lines, lines.lines
-    return lines
+    for _attempt in range(5):
+        proc = subprocess.Popen([str(binary), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True, env=env)
+        lines = Lines(proc)
+        poll(lambda: "ready" in lines.lines or proc.poll() is not None, what="the libspnav client ready")
+        assert "ready" in lines.lines, lines.lines
+        if "proto 1" in lines.lines:
+            return lines
+        proc.kill()
+        proc.wait(5)
+    raise AssertionError(f"libspnav never got protocol 1: {lines.lines}")
 
 
 class Proto0Client:

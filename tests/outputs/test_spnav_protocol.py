@@ -278,3 +278,12 @@ def test_a_handshake_answered_too_late_for_libspnav_stays_in_protocol_0():
     prompt = SpnavConnection(lambda: ANSWERS, SharedConfig(), connected_at=10.0)
     prompt.receive_data(struct.pack("=i", REQ_TAG | REQ_CHANGE_PROTO | 1), now=10.05)
     assert prompt.proto == 1
+
+
+def test_periods_add_up_to_the_newest_device_time_even_when_a_step_is_stamped_earlier():
+    conn = v1()
+    periods = []
+    for t_prev, t in ((0, 1000), (1000, 5000), (5000, 3000), (3000, 4000), (4000, 6000)):  # 5000: a tick's estimate
+        conn.push_motion((0, 0, 0, 1.0, 0, 0), t_prev, t)
+        periods.append(decode_unit(conn.data_to_send())[7])
+    assert periods == [1, 4, 0, 0, 1] and sum(periods) == 6
