@@ -110,7 +110,8 @@ class Controls:
 
     The runner hands these to the outputs that want them (``Output.offer_controls``;
     the spnav output makes button and translation events of them) when the set of
-    pressed buttons changed or a wheel or relative dial moved.  ``buttons`` is the
+    pressed buttons changed or a wheel or relative dial moved, and once per
+    connection of the device (``new_time_base``).  ``buttons`` is the
     sorted tuple of pressed button numbers (1-based, as in ``PointerReport``);
     ``axes`` the ``(name, counts)`` of each relative ``wheel``/``hwheel``/``dialN``
     that moved in this report.
@@ -120,3 +121,6 @@ class Controls:
     device: str
     buttons: tuple[int, ...] = ()
     axes: tuple[tuple[str, int], ...] = ()
+    #: the device (re)connected: its report times start again from a new base (a firmware's
+    #: clock restarts), so a time before the last one is not time going back
+    new_time_base: bool = False

@@ -54,7 +54,7 @@ class MotionScale:
 @dataclass(frozen=True, slots=True)
 class Step:
     contrib: tuple[float, float, float, float, float, float]  # x y z rx ry rz, value x ms
-    t_prev_us: int
+    t_prev_us: int  # == t_us for the first step after a reconnect (a new time base)
     t_us: int
     stop: bool = False  # a drag ended with this step: send a zero event after it
 
@@ -86,6 +86,7 @@ class MotionMapper:
         self._t_us = 0
         self._dragging = False
         self._t_controls_us = 0
+        self._restart = False
 
     def seed(self, q: Sequence[float], t_us: int) -> None:
         """Start from the device's orientation before its first published one (its restored state)."""
@@ -93,9 +94,15 @@ class MotionMapper:
         self._t_us = t_us
         self._dragging = False
 
+    def new_time_base(self) -> None:
+        """The device reconnected: its next time is in a new base, so the next step spans no time."""
+        self._restart = True
+
     def feed(self, o: Orientation) -> Step | None:
         """The step from the last orientation to ``o``; None for the first, a jump or no change."""
         q_old, t_old, dragged = self._q, self._t_us, self._dragging
+        if self._restart:
+            self._restart, t_old = False, o.t_us
         self._q, self._t_us, self._dragging = o.q, o.t_us, o.dragging
         if q_old is None or not (dragged or o.dragging):
             return None

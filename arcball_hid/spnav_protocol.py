@@ -23,7 +23,10 @@ Rules of this module (as ``framing.py`` and ``wire.py`` have theirs):
   button events; what cannot be kept is counted in ``counters``.
 * Replies go out ahead of events that are still waiting here (libspnav
   reads the next 32 bytes after a request as its reply); events already
-  handed to the socket cannot be called back, as with spacenavd.
+  handed to the socket cannot be called back, as with spacenavd.  A new
+  client (``connected_at`` given) gets no event before its first word or
+  ``HOLD_S``: libspnav takes the first 4 bytes it reads for the answer to
+  its handshake, and an event there would shift every later one.
 * Integer values are made from float contributions with the rounding
   error carried to the next event (per axis), so the sum of
   ``value * period`` over the events a client gets equals the sum of what
@@ -56,6 +59,7 @@ MAX_REPLY_BYTES = 64 * EVENT_SIZE
 # libspnav waits 300 ms for the answer to its handshake (measured from its connect; we
 # count from our accept, which comes after it): answer only well within that.
 HANDSHAKE_DEADLINE_S = 0.2
+HOLD_S = 0.35  # how long a new client's events wait for its first word (libspnav waits 0.3 s)
 MAX_AXES = 64  # spacenavd's cfgfile.h limits for device-axis and button indexes
 MAX_BUTTONS = 64
 MAX_BNACT = 7
@@ -241,6 +245,7 @@ class _Motion:
     t_last_us: int
     merged: int = 1
     stop: bool = False  # a zero event: later motion does not merge into it
+    restart: bool = False  # the first in a new device time base: its period starts there
 
 
 class SpnavConnection:
@@ -265,9 +270,14 @@ class SpnavConnection:
         # time of the last motion event handed out, for its period.
         self._residual = [0.0] * 6
         self._last_sent_us: int | None = None
+        self._restart = False
         self.moving = False  # a non-zero motion went out since the last zero event
         self.overflowed = False
         self.connected_at = connected_at  # host seconds at accept (None: no handshake deadline)
+        # Events wait until the client's first word (the handshake, or an old client's
+        # sensitivity) or HOLD_S: libspnav reads the first 4 bytes after connecting as the
+        # handshake's answer, and an event there would be taken for it.
+        self.holding = connected_at is not None
         self._now: float | None = None
         self.counters = {"late_handshakes": 0, "requests": 0, "bad_requests": 0, "events": 0, "motion_conflated": 0,
                          "events_dropped": 0, "sensitivity_v0": 0}
@@ -296,6 +306,14 @@ class SpnavConnection:
                 self._inbuf.clear()
                 return
 
+    def release(self, now: float) -> bool:
+        """End the hold once HOLD_S passed with no word from the client (an old client that
+        sends nothing).  Returns True when events may now go out."""
+        if self.holding and self.connected_at is not None and now - self.connected_at >= HOLD_S:
+            self.holding = False
+            return True
+        return False
+
     def _on_word_v0(self, word: int) -> None:
         # A protocol-0 client sends 4-byte floats (its sensitivity); libspnav >= 0.3 first
         # sends this magic, which an old spacenavd would have read as a NaN float.
@@ -305,8 +323,10 @@ class SpnavConnection:
                 # libspnav gives up after 300 ms and goes on in protocol 0; an answer that
                 # reaches it later would shift every event by 4 bytes.  Too late to answer:
                 # stay in protocol 0, as an old spacenavd would (it read a NaN sensitivity).
+                # Events keep waiting (until its float, or HOLD_S): it may still be reading.
                 self.counters["late_handshakes"] += 1
                 return
+            self.holding = False  # the answer goes first, the events after it
             wanted = word & 0xFF
             self.proto = min(wanted, MAX_PROTO_VER)
             reply = word if wanted <= MAX_PROTO_VER else (REQ_TAG | REQ_CHANGE_PROTO | MAX_PROTO_VER)
@@ -314,6 +334,7 @@ class SpnavConnection:
             if self.proto > 0:
                 self.evmask = int(EVMASK_V1)
             return
+        self.holding = False  # an old client's first float, or libspnav's after its timeout
         sens = bits_float(word)
         if math.isfinite(sens):
             self.sensitivity = sens
@@ -508,16 +529,21 @@ class SpnavConnection:
         gain = self.config.axis_gain()
         scaled = self.config.swap(tuple(c * g * self.sensitivity for c, g in zip(contrib, gain)))
         last = self._events[-1] if self._events else None
-        if isinstance(last, _Motion) and not last.stop:
+        if isinstance(last, _Motion) and not last.stop and not self._restart:
             for i in range(6):
                 last.contrib[i] += scaled[i]
             last.t_last_us = t_us
             last.merged += 1
             self.counters["motion_conflated"] += 1
         else:
-            self._queue(_Motion(list(scaled), t_prev_us, t_us))
+            self._queue(_Motion(list(scaled), t_prev_us, t_us, restart=self._restart))
+            self._restart = False
         if any(scaled):
             self.moving = True
+
+    def new_time_base(self) -> None:
+        """The device reconnected: the next motion starts its own period (not merged with older)."""
+        self._restart = True
 
     def push_stop(self, t_us: int) -> None:
         """The device stopped: a zero motion event (once per stop), as a released puck gives."""
@@ -547,7 +573,7 @@ class SpnavConnection:
         """Replies first, then up to ``max_events`` waiting events (all when None)."""
         out = bytes(self._replies)
         self._replies.clear()
-        if not self._events:
+        if not self._events or self.holding:
             return out
         parts = [out]
         n = len(self._events) if max_events is None else min(max_events, len(self._events))
@@ -558,19 +584,24 @@ class SpnavConnection:
         return b"".join(parts)
 
     def pending_events(self) -> int:
-        return len(self._events)
+        """Events ready to go out (none while holding)."""
+        return 0 if self.holding else len(self._events)
 
     def _motion_bytes(self, m: _Motion) -> bytes:
         # period: device milliseconds since the last motion event this client got, from the
         # floor of both times, so the periods of a run add up to its device time exactly.
         prev = self._last_sent_us
-        if prev is None or m.t_last_us < prev - 1_000_000:
-            prev = m.t_first_us  # first event, or the device's clock restarted (a reconnect)
+        if prev is None or m.restart or m.t_last_us < prev - 1_000_000:
+            # The first event, or a new time base (a reconnect; or, unannounced, a clock
+            # that went back by more than a second).
+            prev = m.t_first_us
         period = max(0, m.t_last_us // 1000 - prev // 1000)
         # Never back: a tick's orientation is stamped with an estimate of the device's time
         # that reports queued during a stall can undercut; going back would count that span twice.
         self._last_sent_us = max(prev, m.t_last_us)
-        dt_ms = max((m.t_last_us - m.t_first_us) / 1000.0, 1e-3)
+        # The rate for an event with no whole millisecond: over at least 1 ms, so two steps
+        # stamped alike cannot make a rate a thousand times full scale.
+        dt_ms = max((m.t_last_us - m.t_first_us) / 1000.0, 1.0)
         values = []
         for i in range(6):
             want = self._residual[i] + m.contrib[i]

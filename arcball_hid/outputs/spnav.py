@@ -51,7 +51,11 @@ from arcball_hid.spnav_protocol import DeviceAnswers, SharedConfig, SpnavConnect
 log = logging.getLogger("arcball_hid.outputs.spnav")
 
 WRITE_HIGH = 1024  # bytes the transport may hold before we keep events in the connection (conflated)
-SNDBUF = 4096  # the kernel's share of a non-reading client's backlog, kept small for the same reason
+# The kernel's share of a non-reading client's backlog, kept small for the same reason.  libspnav
+# reads 32 bytes at a time and cannot resync, so a send must never stop inside an event: Linux
+# cuts a Unix stream send into chunks of (buffer / 2 - 64) bytes (the buffer is twice this value)
+# and stops only between chunks, and with a multiple of 32 here every chunk is whole events.
+SNDBUF = 4096
 WRITE_BATCH = 32  # events per transport.write, so a pause is seen between batches
 
 
@@ -219,6 +223,10 @@ class SpnavOutput(Output):
         """Button changes -> press/release events; mapped wheels/dials -> translation."""
         if not self._feeds(controls.device):
             return
+        if controls.new_time_base:
+            self.mapper.new_time_base()
+            for client in self.clients:
+                client.conn.new_time_base()
         old, new = set(self._buttons), set(controls.buttons)
         self._buttons = controls.buttons
         for b in sorted(old - new):
@@ -308,10 +316,14 @@ class SpnavOutput(Output):
                 delay = min(delay * 2, self.RECONNECT_MAX_S)
                 continue
             self._set_state(True, "")
-        tick = max(self.stop_s / 2, 0.001)
+        tick = max(min(self.stop_s / 2, 0.025), 0.001)
         while True:
             await asyncio.sleep(tick)
-            if self._moving and self._clock() - self._last_motion_host >= self.stop_s:
+            now = self._clock()
+            for client in list(self.clients):
+                if client.conn.release(now):
+                    client.flush()  # an old client that sent no handshake: its events go out now
+            if self._moving and now - self._last_motion_host >= self.stop_s:
                 # The device's time now, as far as this output knows it: the last orientation's.
                 self._stop(self._last_t_us)
                 self._flush_all()

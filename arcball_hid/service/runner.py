@@ -154,6 +154,8 @@ class DeviceRunner:
             return
         self._lost_seen = self._source_lost()
         self.state, self.reason = "connected", ""
+        if self.publish_controls is not None:
+            self.publish_controls(Controls(t_us=self._last_t_us, device=self.name, new_time_base=True))
         log.info(
             "device=%s connected name=%r vid=%04x pid=%04x axes=%s",
             self.name, event.info.name, event.info.vendor_id, event.info.product_id, ",".join(self.decoder.axes),

@@ -182,7 +182,9 @@ def test_libspnav_clients_see_the_daemons_rotation_buttons_in_order_and_a_stalle
 
         motions = reader.events("m")
         moved = [m for m in motions if any(m[:6])]
-        assert len(moved) > 100
+        assert len(moved) > 10  # (fewer than the reports when the reader falls behind: merged)
+        # No event claims a rate far beyond what the gesture's speed gives (a few times full scale).
+        assert max(abs(v) for m in moved for v in m[3:6]) < 20 * FULL_SCALE
         assert all(m[0] == m[1] == m[2] == 0 for m in motions)  # no wheel mapped: no translation
         truth = quat_mul(q_after, quat_conjugate(q_before))
         assert angle_between(truth, (1, 0, 0, 0)) > math.radians(20)  # the gesture did turn it

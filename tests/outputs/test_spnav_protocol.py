@@ -287,3 +287,49 @@ def test_periods_add_up_to_the_newest_device_time_even_when_a_step_is_stamped_ea
         conn.push_motion((0, 0, 0, 1.0, 0, 0), t_prev, t)
         periods.append(decode_unit(conn.data_to_send())[7])
     assert periods == [1, 4, 0, 0, 1] and sum(periods) == 6
+
+
+def test_a_new_client_gets_no_event_before_its_handshake_or_the_hold_time():
+    conn = SpnavConnection(lambda: ANSWERS, SharedConfig(), connected_at=5.0)
+    conn.push_motion((0, 0, 0, 3.0, 0, 0), 0, 1000)
+    assert conn.data_to_send() == b"" and conn.pending_events() == 0
+    conn.receive_data(struct.pack("=i", REQ_TAG | REQ_CHANGE_PROTO | 1), now=5.01)
+    out = conn.data_to_send()
+    assert struct.unpack_from("=i", out)[0] == REQ_TAG | REQ_CHANGE_PROTO | 1  # the answer first
+    assert decode_unit(out[4:])[0] == Uev.MOTION and len(out) == 36
+    quiet = SpnavConnection(lambda: ANSWERS, SharedConfig(), connected_at=5.0)  # an old client: says nothing
+    quiet.push_motion((0, 0, 0, 3.0, 0, 0), 0, 1000)
+    assert not quiet.release(5.2) and quiet.data_to_send() == b""
+    assert quiet.release(5.4) and len(quiet.data_to_send()) == 32
+    late = SpnavConnection(lambda: ANSWERS, SharedConfig(), connected_at=5.0)
+    late.push_motion((0, 0, 0, 3.0, 0, 0), 0, 1000)
+    late.receive_data(struct.pack("=i", REQ_TAG | REQ_CHANGE_PROTO | 1), now=5.25)  # too late to answer
+    assert late.data_to_send() == b""  # and still holding: libspnav may be reading its answer
+    late.receive_data(struct.pack("=f", 1.0), now=5.31)  # its timeout's float: it reads events now
+    assert len(late.data_to_send()) == 32
+
+
+def test_a_reconnect_starts_a_new_time_base_with_no_pile_up():
+    """The firmware's clock restarts at a reconnect: the new times are not time going back."""
+    mapper = MotionMapper(MotionScale())
+    conn = v1()
+    events = []
+
+    def feed(t, deg):
+        step = mapper.feed(Orientation(t_us=t, device="d", q=axis_angle((0, 1, 0), deg), dragging=True))
+        if step is not None:
+            conn.push_motion(step.contrib, step.t_prev_us, step.t_us)
+            events.append(decode_unit(conn.data_to_send()))
+
+    for i in range(1, 601):  # 600 ms of turning at 180 degrees/s: 0.18 degrees per ms
+        feed(i * 1000, 0.18 * i)
+    mapper.new_time_base()
+    conn.new_time_base()
+    before = len(events)
+    for i in range(1, 11):  # the device is back, its clock from 0
+        feed(i * 1000, 0.18 * (600 + i))
+    after = events[before:]
+    assert [e[7] for e in after] == [0] + [1] * 9  # the first step spans no time
+    # The zero-length step's turn is carried once into the next event (the integral stays exact),
+    # then the rate it turns at: no 600 ms backlog piled into one event.
+    assert abs(after[1][5] - 700) <= 1 and all(abs(e[5] - 350) <= 1 for e in after[2:])
