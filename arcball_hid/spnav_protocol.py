@@ -270,6 +270,7 @@ class SpnavConnection:
         # time of the last motion event handed out, for its period.
         self._residual = [0.0] * 6
         self._last_sent_us: int | None = None
+        self._seen_us: int | None = None  # the device time of the last step pushed
         self._restart = False
         self.moving = False  # a non-zero motion went out since the last zero event
         self.overflowed = False
@@ -526,6 +527,13 @@ class SpnavConnection:
         spacenavd's frame, before sensitivities); device times before and after it."""
         if not self.evmask & EvMask.MOTION:
             return
+        if self._seen_us is not None and t_us < self._seen_us:
+            # Time went back: a reconnect's new clock, or a step after one stamped with the
+            # runner's estimate of the device's time that queued reports undercut (a stall).
+            # Anchor anew at this step, spanning no time: otherwise its motion would wait for
+            # the newest time and then go out as one event of a rate many times too high.
+            self._restart, t_prev_us = True, t_us
+        self._seen_us = t_us
         gain = self.config.axis_gain()
         scaled = self.config.swap(tuple(c * g * self.sensitivity for c, g in zip(contrib, gain)))
         last = self._events[-1] if self._events else None
@@ -544,6 +552,7 @@ class SpnavConnection:
     def new_time_base(self) -> None:
         """The device reconnected: the next motion starts its own period (not merged with older)."""
         self._restart = True
+        self._seen_us = None
 
     def push_stop(self, t_us: int) -> None:
         """The device stopped: a zero motion event (once per stop), as a released puck gives."""
@@ -576,7 +585,8 @@ class SpnavConnection:
         if not self._events or self.holding:
             return out
         parts = [out]
-        n = len(self._events) if max_events is None else min(max_events, len(self._events))
+        ready = self.pending_events()
+        n = ready if max_events is None else min(max_events, ready)
         for _ in range(n):
             item = self._events.popleft()
             parts.append(self._motion_bytes(item) if isinstance(item, _Motion) else item)
@@ -584,8 +594,22 @@ class SpnavConnection:
         return b"".join(parts)
 
     def pending_events(self) -> int:
-        """Events ready to go out (none while holding)."""
-        return 0 if self.holding else len(self._events)
+        """Events ready to go out: none while holding, and not a last motion event that would
+        have no whole device millisecond (it waits to merge with the next step, so no event
+        claims a sub-millisecond span; a button or a stop after it sends it as it is)."""
+        if self.holding:
+            return 0
+        n = len(self._events)
+        last = self._events[-1] if n else None
+        if isinstance(last, _Motion) and not last.stop and self._period_of(last) == 0:
+            n -= 1
+        return n
+
+    def _period_of(self, m: _Motion) -> int:
+        prev = self._last_sent_us
+        if prev is None or m.restart or m.t_last_us < prev - 1_000_000:
+            prev = m.t_first_us
+        return max(0, m.t_last_us // 1000 - prev // 1000)
 
     def _motion_bytes(self, m: _Motion) -> bytes:
         # period: device milliseconds since the last motion event this client got, from the
@@ -595,13 +619,15 @@ class SpnavConnection:
             # The first event, or a new time base (a reconnect; or, unannounced, a clock
             # that went back by more than a second).
             prev = m.t_first_us
-        period = max(0, m.t_last_us // 1000 - prev // 1000)
-        # Never back: a tick's orientation is stamped with an estimate of the device's time
-        # that reports queued during a stall can undercut; going back would count that span twice.
+        period = self._period_of(m)
         self._last_sent_us = max(prev, m.t_last_us)
         # The rate for an event with no whole millisecond: over at least 1 ms, so two steps
         # stamped alike cannot make a rate a thousand times full scale.
         dt_ms = max((m.t_last_us - m.t_first_us) / 1000.0, 1.0)
+        if m.stop:
+            # Zeros; the rounding stays carried for the next motion, so a step that went out
+            # with period 0 just before the stop is not lost.
+            return _UNIT.pack(Uev.MOTION, 0, 0, 0, 0, 0, 0, period)
         values = []
         for i in range(6):
             want = self._residual[i] + m.contrib[i]
@@ -614,9 +640,6 @@ class SpnavConnection:
                 v = _clamp32(round(m.contrib[i] / dt_ms))
                 self._residual[i] = want
             values.append(v)
-        if m.stop:
-            values = [0] * 6
-            self._residual = [0.0] * 6  # a stop: what was not given is below one unit, let it go
         return _UNIT.pack(Uev.MOTION, *values, period)
 
     def status(self) -> dict[str, Any]:

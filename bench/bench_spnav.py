@@ -1,6 +1,7 @@
 """spnav latency: from a report written to the device pty until a libspnav client's ``spnav_poll_event`` returns it.
 
-One real daemon (``python -m arcball_hid run --spnav --device serial:PTY``)
+One real daemon (``python -m arcball_hid run`` with ``[spnav] enabled`` and the
+device ``serial:PTY``, profile ``mouse``)
 and, on the same reports in the same run, two receivers in their own
 processes:
 
@@ -114,8 +115,14 @@ def build_probe(tmp: Path) -> Path:
 def start_daemon(tmp: Path, link: str) -> tuple[subprocess.Popen, str, str]:
     sock, spnav = str(tmp / "d.sock"), str(tmp / "spnav.sock")
     env = dict(os.environ, XDG_CONFIG_HOME=str(tmp / "cfg"), XDG_RUNTIME_DIR=str(tmp), PYTHONPATH=str(ROOT))
+    # The mouse profile (drag while button 1 is held): no rest timeout ends the drag during a
+    # machine pause, so no orientation is stamped with the runner's estimate of the device's
+    # time, and the periods add up to the device time exactly (the placement below needs that).
+    config = tmp / "bench.toml"
+    config.write_text(f'[spnav]\nenabled = true\n\n[[device]]\nname = "bench"\nurl = "serial:{link}"\n'
+                      f'profile = "mouse"\n')
     proc = subprocess.Popen(
-        [sys.executable, "-m", "arcball_hid", "run", "--spnav", "--device", f"bench=serial:{link}",
+        [sys.executable, "-m", "arcball_hid", "run", "--config", str(config),
          "--socket", sock, "--state", str(tmp / "state.json"), "--log-level", "warning"], env=env)
     lat.wait_for(lambda: os.path.exists(sock) and os.path.exists(spnav), 20, "the daemon's sockets")
 

@@ -15,11 +15,14 @@ for its answer.
 Tolerance of the integrated rotation: the output carries each axis's
 rounding to the next event, so on every axis the sum of value x period is
 within half a unit-millisecond of the true one after each event with a
-period, and a zero event drops at most that much; one unit-millisecond is
-(full_scale_dps / full_scale) / 1000 degrees = 5.1e-4 deg at the defaults.
-Summed over the three axes and the drag's stops that is a few 1e-3 deg; the
-test allows 0.01 deg (1.7e-4 rad), where an off-by-one in a period or a sign
-would be off by degrees.
+period (a zero event keeps the carry); one unit-millisecond is
+(full_scale_dps / full_scale) / 1000 degrees = 5.1e-4 deg at the defaults,
+so the rounding bound is under 1e-3 deg over the three axes.  A reader that
+falls behind gets several steps merged into one event, their rotation
+vectors added, which differs from composing them by second-order terms
+(about 1e-3 deg for this straight drag).  The test allows 0.01 deg
+(1.7e-4 rad), where an off-by-one in a period or a sign would be off by
+degrees.
 """
 
 from __future__ import annotations
@@ -188,7 +191,8 @@ def test_libspnav_clients_see_the_daemons_rotation_buttons_in_order_and_a_stalle
         assert all(m[0] == m[1] == m[2] == 0 for m in motions)  # no wheel mapped: no translation
         truth = quat_mul(q_after, quat_conjugate(q_before))
         assert angle_between(truth, (1, 0, 0, 0)) > math.radians(20)  # the gesture did turn it
-        assert angle_between(integrate(motions), truth) < TOLERANCE_RAD
+        error = angle_between(integrate(motions), truth)
+        assert error < TOLERANCE_RAD, f"{math.degrees(error):.5f} degrees"
         # Buttons: press and release of button 1 (spacenavd's 0), in order, once per drag.
         assert reader.events("b") == [[1, 0], [0, 0], [1, 0], [0, 0]]
 

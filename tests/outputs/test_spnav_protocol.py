@@ -280,13 +280,17 @@ def test_a_handshake_answered_too_late_for_libspnav_stays_in_protocol_0():
     assert prompt.proto == 1
 
 
-def test_periods_add_up_to_the_newest_device_time_even_when_a_step_is_stamped_earlier():
+def test_a_step_stamped_before_the_newest_time_anchors_anew_instead_of_piling_up():
     conn = v1()
     periods = []
     for t_prev, t in ((0, 1000), (1000, 5000), (5000, 3000), (3000, 4000), (4000, 6000)):  # 5000: a tick's estimate
         conn.push_motion((0, 0, 0, 1.0, 0, 0), t_prev, t)
-        periods.append(decode_unit(conn.data_to_send())[7])
-    assert periods == [1, 4, 0, 0, 1] and sum(periods) == 6
+        out = conn.data_to_send()
+        if out:
+            periods.append(decode_unit(out)[7])
+    # The step back to 3000 anchors anew (spanning no time), so the rate stays what the steps
+    # give; the overshoot's 2 ms are counted twice in the periods, never piled into one event.
+    assert periods == [1, 4, 1, 2]
 
 
 def test_a_new_client_gets_no_event_before_its_handshake_or_the_hold_time():
@@ -319,7 +323,9 @@ def test_a_reconnect_starts_a_new_time_base_with_no_pile_up():
         step = mapper.feed(Orientation(t_us=t, device="d", q=axis_angle((0, 1, 0), deg), dragging=True))
         if step is not None:
             conn.push_motion(step.contrib, step.t_prev_us, step.t_us)
-            events.append(decode_unit(conn.data_to_send()))
+            out = conn.data_to_send()
+            if out:
+                events.append(decode_unit(out))
 
     for i in range(1, 601):  # 600 ms of turning at 180 degrees/s: 0.18 degrees per ms
         feed(i * 1000, 0.18 * i)
@@ -329,7 +335,7 @@ def test_a_reconnect_starts_a_new_time_base_with_no_pile_up():
     for i in range(1, 11):  # the device is back, its clock from 0
         feed(i * 1000, 0.18 * (600 + i))
     after = events[before:]
-    assert [e[7] for e in after] == [0] + [1] * 9  # the first step spans no time
-    # The zero-length step's turn is carried once into the next event (the integral stays exact),
-    # then the rate it turns at: no 600 ms backlog piled into one event.
-    assert abs(after[1][5] - 700) <= 1 and all(abs(e[5] - 350) <= 1 for e in after[2:])
+    # The first step spans no time: it waits and goes out with the next (two steps in one
+    # millisecond), then the rate it turns at: no 600 ms backlog piled into one event.
+    assert [e[7] for e in after] == [1] * 9
+    assert abs(after[0][5] - 700) <= 1 and all(abs(e[5] - 350) <= 1 for e in after[1:])
