@@ -1,7 +1,7 @@
 """spnav latency: from a report written to the device pty until a libspnav client's ``spnav_poll_event`` returns it.
 
 One real daemon (``python -m arcball_hid run`` with ``[spnav] enabled`` and the
-device ``serial:PTY``, profile ``mouse``)
+device ``serial:PTY``, profile ``mouse``, no filter)
 and, on the same reports in the same run, two receivers in their own
 processes:
 
@@ -17,10 +17,11 @@ The bench plays the firmware itself (bench_latency.Firmware: a HELLO on
 request, then reports with button 1 held and steady motion, so every report
 publishes) at ``--rate`` (1 kHz), for ``--seconds``.  A motion event carries
 no device time, only ``period`` (device milliseconds since the client's last
-motion event), so the probe's events are placed by adding up the periods:
-the daemon starts from a fresh state stamped device time 0, so the first
-period counts from 0, and the sum so far is each event's device millisecond;
-at 1 kHz one millisecond is one report.  An event that merged several reports (a client
+motion event), so the probe's events are placed by adding up the periods
+from the device's first published orientation (a connection starts a new
+time base there; the socket subscriber says which report that was): the sum
+so far is each event's device millisecond; at 1 kHz one millisecond is one
+report.  An event that merged several reports (a client
 behind) counts for the newest.  Latency = (stamp) - (time just before that
 report's ``os.write``).
 
@@ -115,12 +116,14 @@ def build_probe(tmp: Path) -> Path:
 def start_daemon(tmp: Path, link: str) -> tuple[subprocess.Popen, str, str]:
     sock, spnav = str(tmp / "d.sock"), str(tmp / "spnav.sock")
     env = dict(os.environ, XDG_CONFIG_HOME=str(tmp / "cfg"), XDG_RUNTIME_DIR=str(tmp), PYTHONPATH=str(ROOT))
-    # The mouse profile (drag while button 1 is held): no rest timeout ends the drag during a
-    # machine pause, so no orientation is stamped with the runner's estimate of the device's
-    # time, and the periods add up to the device time exactly (the placement below needs that).
+    # The mouse profile (drag while button 1 is held) without the 1-euro filter and dead band:
+    # no rest timeout and no filter settling falls due between reports, so no orientation is
+    # stamped with the runner's estimate of the device's time (which a machine pause makes run
+    # ahead of the queued reports), and the periods add up to the device time exactly, as the
+    # placement below needs.  Both receivers see the same orientations.
     config = tmp / "bench.toml"
     config.write_text(f'[spnav]\nenabled = true\n\n[[device]]\nname = "bench"\nurl = "serial:{link}"\n'
-                      f'profile = "mouse"\n')
+                      f'profile = "mouse"\n[device.filter]\nenabled = false\ndead_band = 0\n')
     proc = subprocess.Popen(
         [sys.executable, "-m", "arcball_hid", "run", "--config", str(config),
          "--socket", sock, "--state", str(tmp / "state.json"), "--log-level", "warning"], env=env)
@@ -134,12 +137,12 @@ def start_daemon(tmp: Path, link: str) -> tuple[subprocess.Popen, str, str]:
     return proc, sock, spnav
 
 
-def spnav_arrivals(lines: list[str]) -> list[tuple[int, int]]:
-    """[(t_us, stamp ns)] of the probe's moving motion events.  The daemon starts with a fresh
-    state (its orientation stamped device time 0), so the first event's period counts from 0
-    and the sum of the periods so far is each event's device millisecond."""
+def spnav_arrivals(lines: list[str], anchor_ms: int) -> list[tuple[int, int]]:
+    """[(t_us, stamp ns)] of the probe's moving motion events.  A device's first orientation after
+    it connects starts a new time base (no event spans the time before it), so each event's
+    device millisecond is that orientation's (``anchor_ms``) plus the periods so far."""
     out = []
-    ms = 0
+    ms = anchor_ms
     for line in lines:
         stamp, kind, period, moved = (int(v) for v in line.split())
         if kind != 1:  # SPNAV_EVENT_MOTION
@@ -190,7 +193,9 @@ def main() -> int:
                 proc.terminate()
                 proc.wait(10)
     last_t = t0 + (n - 1) * period_us
-    spnav = spnav_arrivals(out.splitlines())
+    # The first orientation the device published, as the socket subscriber saw it: the anchor.
+    first_t = min(t for t, _ in socket_arrivals)
+    spnav = spnav_arrivals(out.splitlines(), first_t // 1000)
     t_range = range(t0, last_t + 1)
     rows = {}
     for name, arrivals in (("socket", socket_arrivals), ("spnav", spnav)):
