@@ -35,7 +35,8 @@ def test_the_pure_stages_import_nothing_above_them():
         for path, names in package_imports(sub).items():
             bad = sorted(n for n in names if n.startswith(above))
             assert bad == [], f"{path} imports {bad}"
-    for name in ("arcball.py", "quaternion.py", "framing.py", "wire.py", "reports.py"):
+    for name in ("arcball.py", "quaternion.py", "framing.py", "wire.py", "reports.py", "spnav_protocol.py",
+                 "spnav_motion.py"):
         bad = sorted(n for n in imports_of(PKG / name) if n.startswith(above))
         assert bad == [], f"{name} imports {bad}"
 

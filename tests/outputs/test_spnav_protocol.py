@@ -339,3 +339,16 @@ def test_a_reconnect_starts_a_new_time_base_with_no_pile_up():
     # millisecond), then the rate it turns at: no 600 ms backlog piled into one event.
     assert [e[7] for e in after] == [1] * 9
     assert abs(after[0][5] - 700) <= 1 and all(abs(e[5] - 350) <= 1 for e in after[1:])
+
+
+def test_the_protocol_and_the_mapping_do_no_io():
+    import ast
+    import inspect
+
+    from arcball_hid import spnav_motion, spnav_protocol
+
+    for module in (spnav_protocol, spnav_motion):
+        tree = ast.parse(inspect.getsource(module))
+        names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not names & {"asyncio", "socket", "selectors", "time", "os"}, (module.__name__, names)

@@ -57,12 +57,15 @@ class Stream:
         return self.sock is not None
 
     def connect(self, devices: list[str] | None = None, rate: float = 0.0) -> None:
-        """Connect and subscribe (a Unix-socket connect does not wait; the hello comes with poll)."""
+        """Connect and subscribe without waiting (the hello comes with poll).  Raises OSError."""
         self.close()
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         try:
-            sock.connect(self.path)
+            # Non-blocking before the connect: a daemon whose backlog is full would otherwise
+            # hold the connect (and Blender's UI) until it accepts; EAGAIN is an OSError here
+            # like a refused connection, so the caller just tries again later.
             sock.setblocking(False)
+            sock.connect(self.path)
             cmd: dict = {"cmd": "subscribe", "id": 1}
             if devices:
                 cmd["devices"] = list(devices)
