@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -78,31 +78,20 @@ def parse_orientation(line: str) -> tuple:
 
 
 def test_the_socket_path_is_found_as_the_daemon_finds_it(built, workdir):
-    from arcball_hid.paths import default_socket_path
-
     cases = [{"ARCBALL_HID_SOCKET": str(workdir / "x.sock")},
              {"ARCBALL_HID_SOCKET": "", "XDG_RUNTIME_DIR": str(workdir)},
-             {"TMPDIR": str(workdir)}]
-    for env in cases:
-        # The example reports the path it could not connect to; the Python side computes it.
-        base = {"PATH": "/usr/bin:/bin", **{k: v for k, v in env.items()}}
-        done = subprocess.run([str(built["strict"]), "--get"], capture_output=True, text=True, env=base, timeout=10)
+             {"TMPDIR": str(workdir)},
+             {"TMPDIR": str(workdir / "missing")}]  # not a directory: the next candidate, /tmp
+    for case in cases:
+        env = {"PATH": "/usr/bin:/bin", **case}
+        # The daemon's own rule (arcball_hid.paths), in a process with exactly this environment.
+        expected = subprocess.run([sys.executable, "-c", "from arcball_hid.paths import default_socket_path; "
+                                   "print(default_socket_path())"], capture_output=True, text=True, check=True,
+                                  env={**env, "PYTHONPATH": str(ROOT)}).stdout.strip()
+        # The example reports the path it could not connect to (its first 40 characters).
+        done = subprocess.run([str(built["strict"]), "--get"], capture_output=True, text=True, env=env, timeout=10)
         assert done.returncode == 1
-        # Unix socket paths are short here; the message keeps the first 40 characters.
-        import tempfile
-
-        old = tempfile.tempdir
-        tempfile.tempdir = None
-        saved = dict(os.environ)
-        try:
-            os.environ.clear()
-            os.environ.update(base)
-            expected = str(default_socket_path(base))
-        finally:
-            os.environ.clear()
-            os.environ.update(saved)
-            tempfile.tempdir = old
-        assert f"connect {expected[:40]}" in done.stderr, (env, done.stderr)
+        assert f"connect {expected[:40]}" in done.stderr, (case, expected, done.stderr)
 
 
 def test_stream_get_and_set_against_the_real_daemon(built, workdir):
@@ -168,9 +157,8 @@ def test_the_client_reconnects_when_the_daemon_restarts(built, workdir):
     assert_clean(proc.stderr.read())
 
 
-def expected_counts(data: bytes) -> tuple[int, int, int]:
-    """What the feed path must count for a corpus: (orientations queued, bad lines, skipped lines),
-    from the per-line results the same harness printed."""
+def corpus_lines(data: bytes) -> list[bytes]:
+    """The lines of a corpus file as the harness splits them (a final newline ends the last)."""
     lines = data.split(b"\n")
     if lines and lines[-1] == b"":
         lines.pop()
@@ -183,7 +171,7 @@ def run_fuzz(built, path: Path, seed: int) -> list[str]:
     assert done.returncode == 0, done.stderr[-3000:]
     assert_clean(done.stderr)
     out = done.stdout.splitlines()
-    lines = expected_counts(path.read_bytes())
+    lines = corpus_lines(path.read_bytes())
     results, final = out[:-1], out[-1].split()
     assert len(results) == len(lines)
     queued = bad = skipped = 0
