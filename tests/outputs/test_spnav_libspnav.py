@@ -247,3 +247,79 @@ def test_a_socket_spacenavd_holds_is_not_taken_over_and_a_stale_one_is_replaced(
     finally:
         daemon.stop()
     assert not stale.exists()  # removed at the stop
+
+
+class WheelFirmware:
+    """A trackball with a wheel on a real pty, played from here (firmware_sim's gestures move no
+    wheel): a HELLO when the host asks, then the reports the test writes."""
+
+    def __init__(self, link: Path) -> None:
+        import os
+        import tty
+
+        from arcball_hid import framing
+        from firmware_sim.models import Trackball
+
+        self.os, self.framing = os, framing
+        self.model = Trackball(cpi=800, wheel=True)
+        self.encoder = framing.Encoder()
+        self.master, slave = os.openpty()
+        tty.setraw(self.master)
+        tty.setraw(slave)
+        self.slave = slave  # kept open so the line discipline stays raw
+        link.symlink_to(os.ttyname(slave))
+        self.lock = threading.Lock()
+        self.hellos = 0
+        threading.Thread(target=self._answer, daemon=True).start()
+
+    def _answer(self) -> None:
+        decoder = self.framing.Decoder()
+        while True:
+            try:
+                data = self.os.read(self.master, 4096)
+            except OSError:
+                return
+            decoder.receive_data(data)
+            for event in decoder.events_received():
+                if isinstance(event, self.framing.DescriptorRequest):
+                    with self.lock:
+                        self.os.write(self.master, self.encoder.hello(0, self.model.descriptor, self.model.name,
+                                                                      0x1209, self.model.product_id))
+                        self.hellos += 1
+
+    def report(self, t_us: int, dx: int, dy: int, wheel: int, buttons: int) -> None:
+        with self.lock:
+            self.os.write(self.master, self.encoder.input_report(t_us, self.model.pack((dx, dy, wheel), buttons)))
+
+    def close(self) -> None:
+        self.os.close(self.master)
+        self.os.close(self.slave)
+
+
+def test_the_wheel_drives_the_configured_translation_axis(workdir, spnav_events):
+    link = workdir / "tty"
+    fw = WheelFirmware(link)
+    config = workdir / "c.toml"
+    config.write_text(f'[spnav]\nenabled = true\nwheel = "z"\ntranslate_gain = 40.0\n\n'
+                      f'[[device]]\nname = "ball"\nurl = "serial:{link}"\nprofile = "mouse"\n')
+    daemon = DaemonProcess(workdir, "--config", str(config)).start()
+    reader = None
+    try:
+        poll(lambda: daemon.device("ball")["state"] == "connected", what="the wheel trackball")
+        reader = start_client(spnav_events, workdir / "spnav.sock")
+        for i in range(50):  # one wheel count toward the viewer every millisecond, nothing else
+            fw.report(10_000 + i * 1000, 0, 0, 1, 0)
+        fw.report(10_000 + 50 * 1000, 0, 0, 0, 0b010)  # then button 2 down and up
+        fw.report(10_000 + 51 * 1000, 0, 0, 0, 0)
+        poll(lambda: reader.events("b") == [[1, 1], [0, 1]], what="button 2 (spnav's 1) pressed, released")
+        motions = reader.events("m")
+        assert all(m[0] == m[1] == m[3] == m[4] == m[5] == 0 for m in motions)  # only z moved
+        # Our +z (toward the viewer) is spacenavd's -z; each count is 40 unit-milliseconds, and
+        # the carried rounding keeps the sum within half a unit-millisecond.
+        assert abs(sum(m[2] * m[6] for m in motions) - (-50 * 40.0)) <= 0.5
+    finally:
+        if reader is not None:
+            reader.proc.kill()
+            reader.proc.wait(5)
+        daemon.stop()
+        fw.close()
