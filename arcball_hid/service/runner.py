@@ -268,8 +268,18 @@ class DeviceRunner:
         masks = columns.get("buttons")
         names = [n for n in ("wheel", "hwheel") if n in columns]
         names += [n for n in columns if n.startswith("dial") and self.decoder.axes[n].relative]
+        # Only the rows that can matter go through Python: a moved axis or a changed mask
+        # (a backlog is mostly motion with the same buttons).
+        candidates = np.zeros(len(valid), dtype=bool)
+        for n in names:
+            candidates |= columns[n] != 0
+        if masks is not None and len(masks):
+            m = np.asarray(masks)
+            changed = np.ones(len(m), dtype=bool)
+            changed[1:] = m[1:] != m[:-1]
+            candidates |= changed
         out = []
-        for i in np.flatnonzero(valid):
+        for i in np.flatnonzero(valid & candidates):
             mask = int(masks[i]) if masks is not None else 0
             buttons = tuple(b + 1 for b in range(mask.bit_length()) if mask >> b & 1)
             axes = tuple((n, int(columns[n][i])) for n in names if columns[n][i])
