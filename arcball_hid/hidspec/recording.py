@@ -1,7 +1,11 @@
 """The ``hid-recorder`` text format (``.hid``): reader and writer, as hid-tools and the Rust hid-recorder use it.
 
-Format summary (``../shared/hid/FORMAT.md`` has the details): one line per
-record, a 2-character tag and a space; ``#`` lines are comments.
+Format summary, as both public implementations write and read it (hid-tools,
+https://gitlab.freedesktop.org/libevdev/hid-tools: ``hidtools/hidraw.py``
+``HidrawDevice.dump``, ``hidtools/cli/record.py`` and ``cli/replay.py``; the Rust
+hid-recorder, https://github.com/hidutils/hid-recorder: ``src/main.rs`` and
+``src/hidrecording.rs``; ``docs/hid.md`` "Recordings" has the details): one
+line per record, a 2-character tag and a space; ``#`` lines are comments.
 
     D: <index>                          device index in a multi-device file
     R: <len> <hex bytes>                report descriptor (may be wrapped over lines)
@@ -21,7 +25,7 @@ Rules of this module:
   count mismatch, a recording cut off mid-line) is skipped and listed in
   ``Recording.warnings``: one torn line must not lose a long recording.
 * Events belong to the last ``D:`` seen (device 0 without any).
-* Speed: replay reads a million events per second or more, so the reader does
+* Speed: replay goes through whole recordings at once, so the reader does
   the regular ``E:`` lines with numpy (lines of one length that share one layout
   are parsed as a matrix) and only the rest line by line.  Events are kept
   packed (``PackedReports``); ``RecordedDevice.events`` are built on request.
