@@ -22,6 +22,7 @@ SCHEMES: dict[str, str] = {
     "mqtts": "mqtts",
     "osc": "osc",
     "opentrack": "opentrack",
+    "spnav": "spnav",
 }
 
 
