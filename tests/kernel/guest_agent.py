@@ -140,7 +140,8 @@ def handle(req):
 
 def preload():
     """Import what every command needs, once, before any fork (see ``cli``)."""
-    from arcball_hid import cli, daemon  # noqa: F401 - imported for the forks
+    from arcball_hid import cli  # noqa: F401 - imported for the forks
+    from arcball_hid.service import daemon  # noqa: F401
     from arcball_hid.sources import evdev, hidraw  # noqa: F401
 
     cli.build_parser()  # imports every command module
