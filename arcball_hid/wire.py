@@ -26,6 +26,14 @@ Rules:
 * A line longer than ``max_line_bytes`` (newline excluded) is a security limit,
   not a parse error: it produces one ``LineTooLong`` event and the connection
   is ``closed``; later data is ignored.  The I/O layer replies and hangs up.
+* Lines are parsed when their event is asked for (``next_event``), not when
+  their bytes arrive: ``receive_data`` only buffers and checks the limit, so an
+  I/O layer that takes a few events at a time (the server serves commands in
+  bounded slices) never pays for parsing thousands of pipelined lines at once.
+* An integer literal of more than ``MAX_INT_DIGITS`` digits anywhere in a line
+  is a ``bad_request`` (Python refuses to convert longer ones, and converting
+  them costs time quadratic in their length); shorter integer ids are echoed
+  exactly.
 * Commands carry ``"cmd"`` and an optional ``"id"`` (any JSON scalar) that the
   reply echoes.  Unknown keys are ignored, so clients may send newer options.
 * Quaternions are ``[w, x, y, z]``, unit length, in the view frame (x right,
@@ -41,7 +49,6 @@ import dataclasses
 import json
 import math
 import sys
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Union
 
@@ -67,6 +74,12 @@ UNKNOWN_DEVICE = "unknown_device"
 LINE_TOO_LONG = "line_too_long"
 INTERNAL = "internal"
 FORBIDDEN = "forbidden"  # a command that changes state, from a peer the endpoint lets read only
+RATE_LIMITED = "rate_limited"  # more subscribes per second than the server allows; nothing changed
+TOO_MANY_CLIENTS = "too_many_clients"  # the endpoint is full; the server closes the connection
+
+# The longest integer literal read: CPython's own default limit for int(str)
+# (sys.get_int_max_str_digits), stated here so that it does not depend on the interpreter.
+MAX_INT_DIGITS = 4300
 
 
 def _reject_constant(name: str) -> float:
@@ -82,8 +95,18 @@ _DECODE_ERRORS = (ValueError, RecursionError)
 _FIELD_ERRORS = (ValueError, OverflowError, TypeError)
 
 
+class IntegerTooLong(ValueError):
+    """An integer literal longer than MAX_INT_DIGITS (a bad request, not bad JSON)."""
+
+
+def _parse_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise IntegerTooLong(f"an integer of more than {MAX_INT_DIGITS} digits")
+    return int(text)
+
+
 def _loads(line: bytes) -> Any:
-    return json.loads(line.decode("utf-8"), parse_constant=_reject_constant)
+    return json.loads(line.decode("utf-8"), parse_constant=_reject_constant, parse_int=_parse_int)
 
 
 def encode(obj: dict[str, Any]) -> bytes:
@@ -178,7 +201,9 @@ class Subscribe:
             if not devices:
                 # [] would subscribe to nothing and still count as a subscriber.
                 raise ValueError("devices must name at least one device (omit it for all devices)")
-            devices = tuple(devices)
+            # Each device once, in the order named: ["a"] * 5000 in one line must not make
+            # the server send 5000 copies of a's current state.
+            devices = tuple(dict.fromkeys(devices))
         rate = data.get("rate")
         if rate is not None:
             rate = _finite_float(rate, "rate")
@@ -588,7 +613,16 @@ class LineTooLong:
 
 
 class _LineConnection(abc.ABC):
-    """Shared buffering: split lines, enforce the limit, queue events and output."""
+    """Shared buffering: split lines, enforce the limit, queue output.
+
+    ``receive_data`` only appends to the buffer and checks the unterminated tail
+    against the limit; ``next_event`` finds and parses one line at a time.  The
+    buffer therefore holds what the I/O layer has read and not yet asked events
+    for: an I/O layer that stops reading while events wait keeps it bounded.
+    """
+
+    # Consumed bytes are dropped from the front of the buffer once there are this many.
+    _COMPACT_BYTES = 64 * 1024
 
     def __init__(self, max_line_bytes: int = DEFAULT_MAX_LINE_BYTES) -> None:
         if max_line_bytes <= 0:
@@ -597,58 +631,85 @@ class _LineConnection(abc.ABC):
         self.closed = False
         self.counters: dict[str, int] = {"lines": 0, "bad": 0}
         self._buffer = bytearray()
-        self._scanned = 0
-        self._events: deque[Any] = deque()
+        self._pos = 0  # start of the next line not yet turned into an event
+        self._tail = 0  # start of the unterminated last line (after the last newline seen)
+        self._overflow = False  # the unterminated tail is over the limit: LineTooLong once we get there
         self._out: list[bytes] = []
+        self._out_bytes = 0
 
     def receive_data(self, data: bytes) -> None:
         """Feed bytes read from the peer.  Never raises; results come out of the event methods."""
-        if self.closed or not data:
+        if self.closed or self._overflow or not data:
             return
         buf = self._buffer
+        old = len(buf)
         buf += data
-        while True:
-            # Search only the bytes not searched before, so a long line fed in
-            # small chunks costs linear time.
-            nl = buf.find(b"\n", self._scanned)
-            if nl < 0:
-                self._scanned = len(buf)
-                if len(buf) > self.max_line_bytes:
-                    self._too_long()
-                return
-            if nl > self.max_line_bytes:
-                self._too_long()
-                return
-            line = bytes(buf[:nl])
-            del buf[: nl + 1]
-            self._scanned = 0
-            if line.strip():
-                self.counters["lines"] += 1
-                self._events.append(self._parse_line(line))
+        nl = buf.rfind(b"\n", old)  # only the new bytes are searched: linear in what arrives
+        if nl >= 0:
+            self._tail = nl + 1
+        if len(buf) - self._tail > self.max_line_bytes:
+            # Too long whatever comes next: keep the complete lines before it, drop the rest.
+            self._overflow = True
+            del buf[self._tail:]
 
-    def _too_long(self) -> None:
+    @property
+    def buffered_bytes(self) -> int:
+        """Bytes received and not yet turned into events (complete lines and the unterminated tail)."""
+        return len(self._buffer) - self._pos
+
+    def _too_long(self) -> LineTooLong:
         self.closed = True
         self._buffer.clear()
-        self._scanned = 0
-        self._events.append(LineTooLong(self.max_line_bytes))
+        self._pos = self._tail = 0
+        return LineTooLong(self.max_line_bytes)
+
+    def next_event(self) -> Any | None:
+        """The next event, or None when more data is needed (or the connection is closed)."""
+        buf = self._buffer
+        while not self.closed:
+            pos = self._pos
+            nl = buf.find(b"\n", pos)
+            if nl < 0:
+                if self._overflow:
+                    return self._too_long()
+                if pos:
+                    del buf[:pos]
+                    self._tail -= pos
+                    self._pos = 0
+                return None
+            if nl - pos > self.max_line_bytes:
+                return self._too_long()
+            line = bytes(buf[pos:nl])
+            self._pos = nl + 1
+            if self._pos >= self._COMPACT_BYTES:
+                del buf[: self._pos]
+                self._tail -= self._pos
+                self._pos = 0
+            if line.strip():
+                self.counters["lines"] += 1
+                return self._parse_line(line)
+        return None
+
+    def events_received(self) -> list[Any]:
+        """All events of the data received so far, in order (and forget them)."""
+        events = []
+        while (event := self.next_event()) is not None:
+            events.append(event)
+        return events
 
     @abc.abstractmethod
     def _parse_line(self, line: bytes) -> Any:
         """One complete line (no newline) -> one event."""
 
-    def next_event(self) -> Any | None:
-        """The next event, or None when more data is needed."""
-        return self._events.popleft() if self._events else None
-
-    def events_received(self) -> list[Any]:
-        """All events parsed so far, in order (and forget them)."""
-        events = list(self._events)
-        self._events.clear()
-        return events
-
     def send_raw(self, line: bytes) -> None:
         """Queue an already encoded line (the server encodes a broadcast once for every client)."""
         self._out.append(line)
+        self._out_bytes += len(line)
+
+    @property
+    def bytes_to_send(self) -> int:
+        """How many bytes ``data_to_send`` would return now."""
+        return self._out_bytes
 
     def data_to_send(self) -> bytes:
         """Everything queued by send()/send_raw(), to be written to the socket now."""
@@ -656,6 +717,7 @@ class _LineConnection(abc.ABC):
             return b""
         data = b"".join(self._out)
         self._out.clear()
+        self._out_bytes = 0
         return data
 
 
@@ -669,6 +731,9 @@ class ServerConnection(_LineConnection):
     def _parse_line(self, line: bytes) -> Command | BadRequest:
         try:
             data = _loads(line)
+        except IntegerTooLong as exc:
+            self.counters["bad"] += 1
+            return BadRequest(BAD_REQUEST, f"{exc} (integers, ids included, may have up to {MAX_INT_DIGITS})")
         except _DECODE_ERRORS as exc:
             self.counters["bad"] += 1
             return BadRequest(BAD_JSON, f"not a JSON line: {_describe(exc)}")
@@ -691,7 +756,7 @@ class ServerConnection(_LineConnection):
                 line = encode(reply.to_json())
             except _FIELD_ERRORS:  # the id itself cannot be encoded: answer without it
                 line = encode(Error(INTERNAL, f"reply could not be encoded: {exc}").to_json())
-        self._out.append(line)
+        self.send_raw(line)
 
 
 def _describe(exc: BaseException) -> str:
@@ -723,4 +788,4 @@ class ClientConnection(_LineConnection):
             return BadMessage(f"{data['type']}: {exc}", line)
 
     def send(self, command: Command) -> None:
-        self._out.append(encode(command.to_json()))
+        self.send_raw(encode(command.to_json()))

@@ -27,6 +27,37 @@ What it does, and the rules it keeps:
   syscalls down at 8 kHz input and adds no loop iteration at 1 kHz.
 * The results of ``set`` and ``reset`` are published like any other update,
   so every subscriber sees the jump; the requester also gets a direct reply.
+* Commands are served in bounded slices, fairly: at most
+  ``Limits.commands_per_turn`` commands of one client per loop iteration (fewer
+  once its replies reach ``BATCH_WRITE_BYTES``); if more are waiting, the
+  client's reading is paused and the rest is served from ``call_soon``, so the
+  device readers and the other clients run between two slices of a client that
+  pipelines thousands of commands.  ``wire`` parses a line only when the slice
+  takes it, so the parsing is sliced too.
+* Replies obey the same backpressure as the stream: while a client's transport
+  buffer is over ``high_water`` (``pause_writing``) none of its commands are
+  served and none read.  A client whose pending output still exceeds
+  ``Limits.client_budget_bytes`` is aborted (counted as ``over_budget``,
+  logged once per client).
+* Every command takes a token from the client's bucket
+  (``Limits.command_rate`` per second, ``command_burst`` at most): a client
+  out of tokens is not read until they come back, so a flood is slowed to the
+  rate and costs the others nothing.  ``subscribe`` has its own, smaller
+  bucket (``subscribe_rate``), answered with ``rate_limited`` when empty:
+  each subscribe sends the current state of every device it names.
+* Access is per endpoint (``Endpoint``): each listening socket has its own
+  ``may_control(transport)`` policy, deciding at connect time whether the peer
+  may send ``wire.CONTROL_COMMANDS``, and its own ``max_clients``.  Unix
+  sockets use the peer's ``SO_PEERCRED`` (``unix_control_policy``); TCP has
+  no credentials and is read-only unless ``control=True``.  A connection
+  beyond ``max_clients`` gets one ``too_many_clients`` error and is closed.
+
+What ``ClientSession`` needs from its transport (an endpoint that is not a
+socket, e.g. a WebSocket shim, provides exactly these): ``write``,
+``is_closing``, ``close``, ``abort``, ``pause_reading``/``resume_reading``,
+``get_write_buffer_size``, ``set_write_buffer_limits`` and ``get_extra_info``
+(``"peername"``, and ``"socket"`` for the Unix policies), and it must call
+``pause_writing``/``resume_writing`` on the session as asyncio transports do.
 
 The daemon gives the server a ``Controller`` (device names, orientation get /
 set / reset, status); nothing here knows about sources or pipelines.
@@ -43,8 +74,10 @@ import logging
 import os
 import socket
 import stat
+import struct
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -60,6 +93,116 @@ DEFAULT_HIGH_WATER = 64 * 1024
 # a batch after a long stall (hundreds of reports in one read) cannot push a slow client's
 # buffer far past high_water before pause_writing starts conflating.
 BATCH_WRITE_BYTES = 8 * 1024
+
+
+CONTROL_MODES = ("owner", "group", "anyone")
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Per-client and per-endpoint limits (``[daemon]`` keys of the same names, docs/config.md)."""
+
+    max_clients: int = 256  # connections at once, per endpoint
+    commands_per_turn: int = 32  # commands of one client served per loop iteration
+    command_rate: float = 2000.0  # commands per second per client, sustained
+    command_burst: int = 500  # commands a client may send at once before the rate applies
+    subscribe_rate: float = 10.0  # subscribes per second per client, sustained
+    subscribe_burst: int = 20  # subscribes at once
+    client_budget_bytes: int = 1 << 20  # output waiting for one client before it is aborted
+
+
+class TokenBucket:
+    """``rate`` tokens a second, at most ``burst`` saved.  Pure: time is an argument (ns)."""
+
+    __slots__ = ("rate", "burst", "tokens", "stamp_ns")
+
+    def __init__(self, rate: float, burst: int, now_ns: int) -> None:
+        self.rate = float(rate)
+        self.burst = float(max(1, burst))
+        self.tokens = self.burst
+        self.stamp_ns = now_ns
+
+    def _refill(self, now_ns: int) -> None:
+        elapsed = now_ns - self.stamp_ns
+        if elapsed > 0:
+            self.tokens = min(self.burst, self.tokens + elapsed * self.rate / 1e9)
+            self.stamp_ns = now_ns
+
+    def take(self, now_ns: int) -> bool:
+        """Take one token if there is one."""
+        self._refill(now_ns)
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
+
+    def wait_ns(self, now_ns: int) -> int:
+        """How long until the next token (0 if there is one now)."""
+        self._refill(now_ns)
+        if self.tokens >= 1.0:
+            return 0
+        return int((1.0 - self.tokens) * 1e9 / self.rate) + 1
+
+
+def peer_credentials(transport: Any) -> tuple[int, int, int] | None:
+    """``(pid, uid, gid)`` of a Unix-socket peer (``SO_PEERCRED``), or None (TCP, no socket)."""
+    sock = transport.get_extra_info("socket")
+    if sock is None or getattr(sock, "family", None) != socket.AF_UNIX or not hasattr(socket, "SO_PEERCRED"):
+        return None
+    try:
+        data = sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    except OSError:
+        return None
+    pid, uid, gid = struct.unpack("3i", data)
+    return pid, uid, gid
+
+
+def _peer_groups(pid: int) -> set[int]:
+    """The supplementary groups of process ``pid`` (``/proc/PID/status``), empty if unknown."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("Groups:"):
+                    return {int(g) for g in line.split()[1:] if g.isdigit()}
+    except OSError:
+        return set()
+    return set()
+
+
+def unix_control_policy(control: str, *, owner_uid: int, group_gid: int | None) -> Callable[[Any], bool]:
+    """The ``may_control`` of a Unix socket: ``"owner"`` = the daemon's uid and root,
+    ``"group"`` = those and members of ``group_gid`` (primary or supplementary),
+    ``"anyone"`` = every peer the socket's mode lets connect.  A peer whose credentials
+    cannot be read may only read."""
+    if control not in CONTROL_MODES:
+        raise ValueError(f"control must be one of {', '.join(CONTROL_MODES)}, not {control!r}")
+
+    def may_control(transport: Any) -> bool:
+        if control == "anyone":
+            return True
+        cred = peer_credentials(transport)
+        if cred is None:
+            return False
+        pid, uid, gid = cred
+        if uid in (0, owner_uid):
+            return True
+        if control == "group" and group_gid is not None:
+            return gid == group_gid or group_gid in _peer_groups(pid)
+        return False
+
+    return may_control
+
+
+class Endpoint:
+    """One way in (a listening socket, or another adapter reusing ``ClientSession``):
+    its name, who may change state through it, and how many clients it takes at once."""
+
+    def __init__(self, name: str, may_control: Callable[[Any], bool], max_clients: int) -> None:
+        self.name = name
+        self.may_control = may_control
+        self.max_clients = max_clients
+        self.clients = 0
+        self.refused = 0
 
 
 class SocketInUse(ArcballHidError):
@@ -83,15 +226,19 @@ class Controller(Protocol):
 
 
 class ClientSession(asyncio.Protocol):
-    """One connected client: the asyncio Protocol that feeds a ``wire.ServerConnection``."""
+    """One connected client: the asyncio Protocol that feeds a ``wire.ServerConnection``.
 
-    def __init__(self, server: Server) -> None:
+    ``endpoint`` is the way it came in (default: the server's ``default_endpoint``,
+    whose policy is ``Server.control_policy``)."""
+
+    def __init__(self, server: Server, endpoint: Endpoint | None = None) -> None:
         self.server = server
+        self.endpoint = endpoint if endpoint is not None else server.default_endpoint
         self.conn = wire.ServerConnection(server.max_line_bytes)
         self.transport: asyncio.Transport | None = None
         self.peer = ""
         # May this peer change state (set, reset, and every later command that does)?  The
-        # endpoint decides when the connection is made (``Server.control_policy``).
+        # endpoint decides when the connection is made (``Endpoint.may_control``).
         self.may_control = True
         self.paused = False
         self.subscribed: frozenset[str] | None = None  # None: not subscribed; empty set never used
@@ -102,8 +249,15 @@ class ClientSession(asyncio.Protocol):
         self.queue: list[bytes] = []  # lines (or runs of lines) for the next write
         self.queued_bytes = 0
         self.queued_lines = 0
-        self.counters = {"sent": 0, "conflated": 0}
+        self.counters = {"sent": 0, "conflated": 0, "commands": 0, "slices": 0, "throttled": 0}
         self._timer: asyncio.TimerHandle | None = None
+        limits, now = server.limits, server._clock_ns()
+        self.commands = TokenBucket(limits.command_rate, limits.command_burst, now)
+        self.subscribes = TokenBucket(limits.subscribe_rate, limits.subscribe_burst, now)
+        self.attached = False
+        self._backlog = False  # commands may be waiting in conn: do not read more until they are served
+        self._reading_paused = False
+        self._serve_handle: asyncio.Handle | None = None  # a continuation scheduled (call_soon/call_later)
 
     # -- asyncio.Protocol -------------------------------------------------------
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -112,7 +266,16 @@ class ClientSession(asyncio.Protocol):
         transport.set_write_buffer_limits(high=self.server.high_water)
         peer = transport.get_extra_info("peername")
         self.peer = str(peer) if peer else "unix"
-        self.may_control = self.server.control_policy(transport)
+        endpoint = self.endpoint
+        if endpoint.clients >= endpoint.max_clients:
+            endpoint.refused += 1
+            self.server.counters["too_many_clients"] += 1
+            self.conn.send(wire.Error(wire.TOO_MANY_CLIENTS,
+                                      f"{endpoint.name} serves at most {endpoint.max_clients} clients at once; closing"))
+            self._write_now(self.conn.data_to_send())
+            transport.close()
+            return
+        self.may_control = endpoint.may_control(transport)
         self.server._attach(self)
         self.conn.send(
             wire.Hello(
@@ -124,18 +287,10 @@ class ClientSession(asyncio.Protocol):
         self._write_now(self.conn.data_to_send())
 
     def data_received(self, data: bytes) -> None:
+        if not self.attached:
+            return  # refused (too many clients): closing
         self.conn.receive_data(data)
-        for event in self.conn.events_received():
-            try:
-                self._handle(event)
-            except Exception as exc:
-                # _handle answers every failure it foresees; anything left is a bug here. An
-                # exception leaving data_received would make asyncio tear the transport down,
-                # so answer it like a controller failure and keep the connection.
-                log.exception("handling %r failed", event)
-                self.conn.send(wire.Error(wire.INTERNAL, f"{type(exc).__name__}: {exc}", id=getattr(event, "id", None)))
-        if self.transport is not None and not self.transport.is_closing():
-            self._write_now(self.conn.data_to_send())
+        self._serve()
 
     def eof_received(self) -> bool:
         return False  # close our side too
@@ -143,19 +298,120 @@ class ClientSession(asyncio.Protocol):
     def connection_lost(self, exc: Exception | None) -> None:
         if self._timer is not None:
             self._timer.cancel()
-        self.server._detach(self)
+        if self._serve_handle is not None:
+            self._serve_handle.cancel()
+            self._serve_handle = None
+        if self.attached:
+            self.server._detach(self)
         self.transport = None
 
     def pause_writing(self) -> None:
         self.paused = True
-        if self.transport is not None:
-            self.transport.pause_reading()
+        self._update_reading()
 
     def resume_writing(self) -> None:
         self.paused = False
-        if self.transport is not None and not self.transport.is_closing():
-            self.transport.resume_reading()
         self._release()
+        if self._backlog:
+            self._schedule_serve(0)
+        self._update_reading()
+
+    # -- serving commands in slices -----------------------------------------------
+    def _serve(self) -> None:
+        """Answer one slice of the commands received: at most ``commands_per_turn``, and
+        none while the client's replies are not drained (paused) or its tokens are out.
+        If commands may be left, reading stays paused and a continuation is scheduled."""
+        self._serve_handle = None
+        transport = self.transport
+        if transport is None or transport.is_closing():
+            return
+        server, conn = self.server, self.conn
+        limit = server.limits.commands_per_turn
+        served = 0
+        stopped = None  # why the slice ended early: "paused", "tokens" or "budget"
+        while True:
+            if self.paused:
+                stopped = "paused"
+                break
+            if served >= limit:
+                stopped = "budget"
+                break
+            now = server._clock_ns()
+            if self.commands.wait_ns(now):
+                stopped = "tokens"
+                break
+            event = conn.next_event()
+            if event is None:
+                break
+            self.commands.take(now)
+            served += 1
+            try:
+                self._handle(event)
+            except Exception as exc:
+                # _handle answers every failure it foresees; anything left is a bug here. An
+                # exception leaving a protocol callback would make asyncio tear the transport
+                # down, so answer it like a controller failure and keep the connection.
+                log.exception("handling %r failed", event)
+                conn.send(wire.Error(wire.INTERNAL, f"{type(exc).__name__}: {exc}", id=getattr(event, "id", None)))
+            if transport.is_closing():
+                return
+            if conn.bytes_to_send >= BATCH_WRITE_BYTES:
+                self._write_now(conn.data_to_send())  # may pause_writing: the loop then stops
+        if served:
+            self.counters["commands"] += served
+            self.counters["slices"] += 1
+            server.counters["commands"] += served
+        self._write_now(conn.data_to_send())
+        if self._over_budget():
+            return
+        self._backlog = stopped is not None
+        if stopped == "budget":
+            self._schedule_serve(0)
+        elif stopped == "tokens":
+            self.counters["throttled"] += 1
+            server.counters["throttled"] += 1
+            self._schedule_serve(self.commands.wait_ns(server._clock_ns()))
+        # "paused": resume_writing schedules the next slice.
+        self._update_reading()
+
+    def _schedule_serve(self, delay_ns: int) -> None:
+        if self._serve_handle is not None or self.transport is None:
+            return
+        loop = asyncio.get_running_loop()
+        if delay_ns <= 0:
+            self._serve_handle = loop.call_soon(self._serve)
+        else:
+            self._serve_handle = loop.call_later(delay_ns / 1e9, self._serve)
+
+    def _update_reading(self) -> None:
+        """Read from the client only when nothing of its own waits: replies drained, commands served."""
+        transport = self.transport
+        if transport is None or transport.is_closing():
+            return
+        want_paused = self.paused or self._backlog
+        if want_paused != self._reading_paused:
+            self._reading_paused = want_paused
+            if want_paused:
+                transport.pause_reading()
+            else:
+                transport.resume_reading()
+
+    def backlog_bytes(self) -> int:
+        """Bytes waiting for this client: its transport buffer and its conflated lines."""
+        size = self.transport.get_write_buffer_size() if self.transport is not None else 0
+        return size + sum(len(line) for line in self.pending.values()) + self.queued_bytes
+
+    def _over_budget(self) -> bool:
+        """Abort a client whose waiting output is beyond ``client_budget_bytes``."""
+        budget = self.server.limits.client_budget_bytes
+        if self.transport is None or self.backlog_bytes() <= budget:
+            return False
+        self.server.counters["over_budget"] += 1
+        log.warning("client %s aborted: %d bytes waiting for it, over the budget of %d",
+                    self.peer, self.backlog_bytes(), budget)
+        # abort, not close: close would wait for a buffer this client does not read.
+        self.transport.abort()
+        return True
 
     # -- commands ---------------------------------------------------------------
     def _handle(self, event: Any) -> None:
@@ -173,6 +429,13 @@ class ClientSession(asyncio.Protocol):
             return
         try:
             if isinstance(event, wire.Subscribe):
+                if not self.subscribes.take(server._clock_ns()):
+                    server.counters["rate_limited"] += 1
+                    conn.send(wire.Error(
+                        wire.RATE_LIMITED,
+                        f"more than {server.limits.subscribe_rate:g} subscribes per second; the subscription "
+                        "is unchanged", id=event.id))
+                    return
                 self._subscribe(event)
             elif isinstance(event, wire.Unsubscribe):
                 self.subscribed = None
@@ -357,11 +620,13 @@ class Server:
         *,
         max_line_bytes: int = wire.DEFAULT_MAX_LINE_BYTES,
         high_water: int = DEFAULT_HIGH_WATER,
+        limits: Limits | None = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         self.controller = controller
         self.max_line_bytes = max_line_bytes
         self.high_water = high_water
+        self.limits = limits if limits is not None else Limits()
         self._clock_ns = clock_ns
         self.started_ns = clock_ns()
         self.sessions: set[ClientSession] = set()
@@ -373,10 +638,18 @@ class Server:
             "bad_requests": 0,
             "line_too_long": 0,
             "forbidden": 0,
+            "commands": 0,
+            "throttled": 0,
+            "rate_limited": 0,
+            "too_many_clients": 0,
+            "over_budget": 0,
         }
-        # transport -> may its peer change state?  Everyone by default; the daemon sets
-        # its access policy here (SO_PEERCRED on Unix sockets, read-only TCP, ...).
+        # transport -> may its peer change state?  The policy of the endpoints that bring
+        # none of their own (``control=None``, and ``ClientSession(server)`` without an
+        # endpoint): everyone.  The daemon gives every endpoint its own.
         self.control_policy: Callable[[asyncio.BaseTransport], bool] = lambda _transport: True
+        self.default_endpoint = Endpoint("default", lambda t: self.control_policy(t), self.limits.max_clients)
+        self.endpoints: list[Endpoint] = []
         self._servers: list[asyncio.AbstractServer] = []
         self._unix_paths: list[tuple[Path, int, int]] = []  # (path, st_dev, st_ino) we bound
         self._dirty: set[ClientSession] = set()
@@ -384,9 +657,26 @@ class Server:
         self.addresses: list[str] = []
 
     # -- listening --------------------------------------------------------------
-    async def listen_unix(self, path: Path | str, *, mode: int = 0o600, group: str = "") -> None:
-        """Bind ``path`` (replacing a stale socket file; raises SocketInUse for a live one)."""
+    def endpoint(self, name: str, may_control: Callable[[Any], bool], max_clients: int | None = None) -> Endpoint:
+        """A new endpoint of this server (each listener makes one; other adapters may too)."""
+        ep = Endpoint(name, may_control, self.limits.max_clients if max_clients is None else max_clients)
+        self.endpoints.append(ep)
+        return ep
+
+    def _unix_policy(self, control: str | None, gid: int | None) -> Callable[[Any], bool]:
+        if control is None:
+            return lambda t: self.control_policy(t)
+        return unix_control_policy(control, owner_uid=os.getuid(), group_gid=gid)
+
+    async def listen_unix(self, path: Path | str, *, mode: int = 0o600, group: str = "",
+                          control: str | None = None, max_clients: int | None = None) -> None:
+        """Bind ``path`` (replacing a stale socket file; raises SocketInUse for a live one).
+
+        ``control`` (``"owner"``, ``"group"``, ``"anyone"``; None = ``control_policy``)
+        says which peers may change state; ``"group"`` means the socket's group."""
         path = Path(path)
+        if control is not None and control not in CONTROL_MODES:
+            raise ArcballHidError(f"control must be one of {', '.join(CONTROL_MODES)}, not {control!r}")
         ensure_private_dir(path)
         sock = _bind_unix(path, mode)
         try:
@@ -395,38 +685,58 @@ class Server:
                     gid = grp.getgrnam(group).gr_gid
                 except KeyError:
                     raise ArcballHidError(f"socket group {group!r} does not exist") from None
-                os.chown(path, -1, gid)
-            st = os.stat(path)
-            server = await asyncio.get_running_loop().create_unix_server(lambda: ClientSession(self), sock=sock)
+                # Never through a link: the path is the socket we just bound or nothing.
+                os.chown(path, -1, gid, follow_symlinks=False)
+            st = os.lstat(path)
+            if not stat.S_ISSOCK(st.st_mode):
+                raise ArcballHidError(f"{path} was replaced while binding; refusing to serve on it")
+            ep = self.endpoint(f"unix:{path}", self._unix_policy(control, st.st_gid), max_clients)
+            server = await asyncio.get_running_loop().create_unix_server(lambda: ClientSession(self, ep), sock=sock)
         except BaseException:
             sock.close()
             raise
         self._unix_paths.append((path, st.st_dev, st.st_ino))
         self._servers.append(server)
         self.addresses.append(f"unix:{path}")
-        log.info("listening socket=%s mode=%o", path, mode)
+        log.info("listening socket=%s mode=%o control=%s", path, mode, control or "policy")
 
-    async def listen_tcp(self, host: str, port: int, *, allow_remote: bool = False) -> int:
-        """Listen on TCP; refuses a non-loopback host unless ``allow_remote``.  Returns the port."""
+    async def listen_tcp(self, host: str, port: int, *, allow_remote: bool = False, control: bool = False,
+                         max_clients: int | None = None) -> int:
+        """Listen on TCP; refuses a non-loopback host unless ``allow_remote``.  Returns the port.
+
+        TCP peers have no credentials: they may only read unless ``control``."""
         if not allow_remote and not _is_loopback(host):
             raise ArcballHidError(f"tcp {host}:{port}: not a loopback address (set tcp_allow_remote to allow it)")
-        server = await asyncio.get_running_loop().create_server(lambda: ClientSession(self), host=host, port=port)
+        ep = self.endpoint(f"tcp:{host}:{port}", (lambda _t: True) if control else (lambda _t: False), max_clients)
+        server = await asyncio.get_running_loop().create_server(lambda: ClientSession(self, ep), host=host, port=port)
         bound = server.sockets[0].getsockname()[1]
+        ep.name = f"tcp:{host}:{bound}"
         self._servers.append(server)
         self.addresses.append(f"tcp:{host}:{bound}")
-        log.info("listening tcp=%s:%d", host, bound)
+        log.info("listening tcp=%s:%d control=%s", host, bound, control)
         return int(bound)
 
-    async def adopt(self, sock: socket.socket) -> None:
-        """Serve on a listening socket handed over by systemd (socket activation)."""
+    async def adopt(self, sock: socket.socket, *, control: str | None = None, tcp_control: bool = False,
+                    max_clients: int | None = None) -> None:
+        """Serve on a listening socket handed over by systemd (socket activation), with the
+        policy its kind would have if we had bound it: ``control`` for a Unix socket (the
+        group of ``"group"`` is the socket file's), ``tcp_control`` for TCP."""
         loop = asyncio.get_running_loop()
         sock.setblocking(False)
+        name = f"fd:{sock.fileno()}"
         if sock.family == socket.AF_UNIX:
-            server = await loop.create_unix_server(lambda: ClientSession(self), sock=sock)
+            gid = None
+            where = sock.getsockname()
+            if isinstance(where, str) and where and not where.startswith("\0"):
+                with contextlib.suppress(OSError):  # an abstract or vanished path: no group to match
+                    gid = os.stat(where).st_gid
+            ep = self.endpoint(name, self._unix_policy(control, gid), max_clients)
+            server = await loop.create_unix_server(lambda: ClientSession(self, ep), sock=sock)
         else:
-            server = await loop.create_server(lambda: ClientSession(self), sock=sock)
+            ep = self.endpoint(name, (lambda _t: True) if tcp_control else (lambda _t: False), max_clients)
+            server = await loop.create_server(lambda: ClientSession(self, ep), sock=sock)
         self._servers.append(server)
-        self.addresses.append(f"fd:{sock.fileno()}")
+        self.addresses.append(name)
         log.info("listening fd=%d (systemd)", sock.fileno())
 
     async def close(self) -> None:
@@ -451,10 +761,15 @@ class Server:
 
     # -- used by sessions -------------------------------------------------------
     def _attach(self, session: ClientSession) -> None:
+        session.attached = True
+        session.endpoint.clients += 1
         self.sessions.add(session)
         self.counters["connections"] += 1
 
     def _detach(self, session: ClientSession) -> None:
+        if session in self.sessions:
+            session.endpoint.clients -= 1
+        session.attached = False
         self.sessions.discard(session)
         self._dirty.discard(session)
 
@@ -545,11 +860,7 @@ class Server:
 
     def max_backlog(self) -> int:
         """The largest number of bytes any client has waiting (transport buffer + conflated lines)."""
-        worst = 0
-        for s in self.sessions:
-            size = s.transport.get_write_buffer_size() if s.transport is not None else 0
-            worst = max(worst, size + sum(len(line) for line in s.pending.values()))
-        return worst
+        return max((s.backlog_bytes() for s in self.sessions), default=0)
 
     def status(self) -> dict[str, Any]:
         body: dict[str, Any] = {
@@ -590,7 +901,8 @@ def _bind_unix(path: Path, mode: int) -> socket.socket:
             continue
         finally:
             os.umask(old_umask)
-        os.chmod(path, mode)
+        # The umask above gave the file exactly ``mode``; no chmod (it would follow a link
+        # planted at the path in the meantime).
         sock.listen(128)
         sock.setblocking(False)
         return sock

@@ -1,0 +1,181 @@
+"""Commands served in bounded, fair slices; replies under the same backpressure as the stream.
+
+Real ``Server`` over real Unix sockets (``TableController`` behind it, see
+helpers/sockets.py).  Nothing here measures time: what is bounded is counted
+(commands served per loop iteration, bytes queued for a client, counters).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import socket
+
+from helpers.sockets import LineClient, TableController, run
+from arcball_hid import wire
+from arcball_hid.reports import Orientation
+from arcball_hid.service.server import BATCH_WRITE_BYTES, Limits, Server
+
+
+def sock_path(tmp_path):
+    path = tmp_path / "s.sock"
+    assert len(str(path)) < 100
+    return path
+
+
+async def start(tmp_path, **kw):
+    server = Server(TableController(), **kw)
+    await server.listen_unix(sock_path(tmp_path))
+    return server
+
+
+async def raw_client(tmp_path, rcvbuf: int | None = None) -> socket.socket:
+    """A client socket that reads only when the test says so."""
+    loop = asyncio.get_running_loop()
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    if rcvbuf:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    s.setblocking(False)
+    await loop.sock_connect(s, str(sock_path(tmp_path)))
+    return s
+
+
+async def read_lines(s: socket.socket, n: int, timeout: float = 20.0) -> list[dict]:
+    loop = asyncio.get_running_loop()
+    data, out = b"", []
+    while len(out) < n:
+        chunk = await asyncio.wait_for(loop.sock_recv(s, 1 << 20), timeout)
+        assert chunk, f"closed after {len(out)} lines"
+        data += chunk
+        *lines, data = data.split(b"\n")
+        out += [json.loads(line) for line in lines]
+    return out
+
+
+def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_between(tmp_path):
+    """15 000 pings in one write (the outside load test's stall): at most
+    commands_per_turn of them are answered per loop iteration, and a subscriber gets a
+    published message, and another client its ping reply, long before the flood is done."""
+
+    async def body():
+        per_turn = 16
+        server = await start(tmp_path, limits=Limits(commands_per_turn=per_turn, command_burst=100_000,
+                                                     command_rate=1e9))
+        sub = await LineClient.open(sock_path(tmp_path))
+        other = await LineClient.open(sock_path(tmp_path))
+        await sub.recv()
+        await other.recv()
+        await sub.send({"cmd": "subscribe"})
+        await sub.recv()
+        await sub.recv()
+        flood = await raw_client(tmp_path)
+        n = 15_000
+        replies = asyncio.ensure_future(read_lines(flood, n + 1))  # the hello and every reply
+        loop = asyncio.get_running_loop()
+        sending = asyncio.ensure_future(loop.sock_sendall(flood, b'{"cmd":"ping"}\n' * n))
+        base = server.counters["commands"]
+        while server.counters["commands"] == base:
+            await asyncio.sleep(0)
+        server.publish(Orientation(t_us=42, device="sim", q=(1.0, 0.0, 0.0, 0.0)))
+        await other.send({"cmd": "ping", "id": "other"})
+        got = asyncio.ensure_future(sub.recv())
+        pong = asyncio.ensure_future(other.recv())
+        served_when = {}
+        per_iteration = []
+        last = server.counters["commands"]
+        while server.counters["commands"] - base < n + 1:
+            await asyncio.sleep(0)  # one loop iteration
+            now = server.counters["commands"]
+            per_iteration.append(now - last)
+            last = now
+            for name, fut in (("sub", got), ("other", pong)):
+                if fut.done() and name not in served_when:
+                    served_when[name] = now - base
+        assert max(per_iteration) <= per_turn + 1  # the flooder's slice, plus the other's ping
+        assert (await got)["t"] == 42e-6 and (await pong)["id"] == "other"
+        assert served_when["sub"] < n // 2 and served_when["other"] < n // 2
+        lines = await replies
+        assert [m["cmd"] for m in lines[1:]] == ["ping"] * n  # nothing lost, in order
+        await sending
+        flood.close()
+        await sub.close()
+        await other.close()
+        await server.close()
+
+    run(body(), timeout=60)
+
+
+def test_a_client_that_does_not_read_its_replies_is_not_read_and_its_backlog_stays_bounded(tmp_path):
+    """Thousands of status commands from a client that never reads: the daemon stops
+    serving and reading it once its buffer is over high_water (replies bounded by
+    high_water plus one batch, input by one read), and when it finally reads it gets
+    every reply, in order."""
+
+    async def body():
+        high_water = 16 * 1024
+        server = await start(tmp_path, high_water=high_water,
+                             limits=Limits(command_burst=100_000, command_rate=1e9))
+        loop = asyncio.get_running_loop()
+        s = await raw_client(tmp_path, rcvbuf=4096)
+        while not server.sessions:
+            await asyncio.sleep(0.001)
+        (session,) = server.sessions
+        session.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        n = 3000
+        request = b'{"cmd":"status"}\n'
+        sending = asyncio.ensure_future(loop.sock_sendall(s, request * n))
+        reply_size = len(wire.encode(wire.StatusMessage(server.status()).to_json())) + 64
+        worst_buffer = worst_input = 0
+        stable = 0
+        last = -1
+        while stable < 200:  # until the server has stopped serving this client
+            await asyncio.sleep(0)
+            worst_buffer = max(worst_buffer, session.transport.get_write_buffer_size())
+            worst_input = max(worst_input, session.conn.buffered_bytes)
+            now = server.counters["commands"]
+            stable = stable + 1 if now == last else 0
+            last = now
+        assert session.paused
+        assert server.counters["commands"] < n
+        assert worst_buffer <= high_water + BATCH_WRITE_BYTES + reply_size
+        assert worst_input <= 256 * 1024 + len(request)  # one read of the transport at most
+        assert server.counters["over_budget"] == 0
+        lines = await read_lines(s, n + 1)
+        assert [m["type"] for m in lines] == ["hello"] + ["status"] * n
+        await sending
+        s.close()
+        await server.close()
+
+    run(body(), timeout=60)
+
+
+def test_a_client_over_its_budget_is_aborted_counted_and_logged_once(tmp_path, caplog):
+    async def body():
+        # A budget below the high-water mark: backpressure cannot keep this client in it.
+        server = await start(tmp_path, high_water=256 * 1024,
+                             limits=Limits(client_budget_bytes=8 * 1024, command_burst=100_000, command_rate=1e9))
+        good = await LineClient.open(sock_path(tmp_path))
+        await good.recv()
+        loop = asyncio.get_running_loop()
+        s = await raw_client(tmp_path, rcvbuf=4096)
+        while len(server.sessions) < 2:
+            await asyncio.sleep(0.001)
+        for x in server.sessions:
+            x.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        with caplog.at_level(logging.WARNING, logger="arcball_hid.service.server"):
+            sending = asyncio.ensure_future(loop.sock_sendall(s, b'{"cmd":"status"}\n' * 2000))
+            while server.counters["over_budget"] == 0:
+                await asyncio.sleep(0.001)
+            while len(server.sessions) > 1:
+                await asyncio.sleep(0.001)
+        assert server.counters["over_budget"] == 1
+        assert sum("over the budget" in r.getMessage() for r in caplog.records) == 1
+        sending.cancel()
+        await good.send({"cmd": "ping", "id": 1})
+        assert (await good.recv())["id"] == 1  # the others are unaffected
+        s.close()
+        await good.close()
+        await server.close()
+
+    run(body(), timeout=60)
