@@ -72,6 +72,7 @@ DEFAULT_CONFIG = CONFIG_DIR / "default.toml"
 BUILTIN_PROFILE_DIR = CONFIG_DIR / "profiles"
 
 LOG_LEVELS = ("debug", "info", "warning", "error")
+CONTROL_MODES = ("owner", "group", "anyone")  # the same tuple as service.server.CONTROL_MODES (a test checks)
 
 
 # ---------------------------------------------------------------- daemon
@@ -93,6 +94,24 @@ class DaemonConfig:
                                    min=64, max=1 << 24)
     log_level: str = setting("info", "stderr log level", choices=LOG_LEVELS)
     profile_dirs: tuple[str, ...] = setting((), "extra directories searched for profiles before the built-in ones")
+    control: str = setting("owner", "who may send commands that change state (set, reset) on the Unix socket: "
+                                    "the daemon's user and root, also the socket's group, or anyone who can connect",
+                           choices=CONTROL_MODES)
+    tcp_control: bool = setting(False, "TCP clients may change state too (TCP has no peer credentials: "
+                                       "false = read-only)")
+    max_clients: int = setting(256, "clients connected at once, per socket (more are refused)", min=1, max=65536)
+    commands_per_turn: int = setting(32, "commands of one client answered before the daemon serves the others "
+                                         "and the devices", min=1, max=10_000)
+    command_rate: float = setting(2000.0, "commands per second per client (a faster client is slowed to this)",
+                                  min=1.0, max=1e7)
+    command_burst: int = setting(500, "commands a client may send at once before command_rate applies",
+                                 min=1, max=1_000_000)
+    subscribe_rate: float = setting(10.0, "subscribes per second per client (more are refused: rate_limited)",
+                                    min=0.01, max=1e6)
+    subscribe_burst: int = setting(20, "subscribes a client may send at once before subscribe_rate applies",
+                                   min=1, max=1_000_000)
+    client_budget_bytes: int = setting(1 << 20, "output waiting for one client before it is disconnected",
+                                       min=1 << 17, max=1 << 30)
 
     def __post_init__(self) -> None:
         if self.tcp:

@@ -48,7 +48,7 @@ from arcball_hid.quaternion import IDENTITY
 from arcball_hid.reports import Orientation
 from arcball_hid.service import systemd
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
-from arcball_hid.service.server import Server
+from arcball_hid.service.server import Limits, Server
 from arcball_hid.service.state import StateFile
 
 log = logging.getLogger("arcball_hid.service.daemon")
@@ -128,7 +128,11 @@ class Daemon:
             Path(config.daemon.state_file) if config.daemon.state_file else default_state_path(),
             config.daemon.state_interval_ms,
         )
-        self.server = Server(self, max_line_bytes=config.daemon.max_line_bytes)
+        d = config.daemon
+        self.server = Server(self, max_line_bytes=d.max_line_bytes, limits=Limits(
+            max_clients=d.max_clients, commands_per_turn=d.commands_per_turn, command_rate=d.command_rate,
+            command_burst=d.command_burst, subscribe_rate=d.subscribe_rate, subscribe_burst=d.subscribe_burst,
+            client_budget_bytes=d.client_budget_bytes))
         self.devices: dict[str, DeviceRunner] = {}
         # Every publisher of the stream other than the socket server (arcball_hid.outputs).
         self.outputs: list[Output] = []
@@ -194,17 +198,18 @@ class Daemon:
         if restored:
             log.info("state restored file=%s devices=%s", self.state.path, ",".join(sorted(restored)))
         inherited = systemd.listen_fds()
+        d = self.config.daemon
         if inherited:
             for sock in inherited:
-                await self.server.adopt(sock)
+                await self.server.adopt(sock, control=d.control, tcp_control=d.tcp_control)
         else:
-            d = self.config.daemon
-            await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group)
-        if self.config.daemon.tcp:
+            await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group,
+                                          control=d.control)
+        if d.tcp:
             from arcball_hid.paths import parse_hostport  # the one HOST:PORT reader (config checked it)
 
-            host, port = parse_hostport(self.config.daemon.tcp)
-            await self.server.listen_tcp(host, port, allow_remote=self.config.daemon.tcp_allow_remote)
+            host, port = parse_hostport(d.tcp)
+            await self.server.listen_tcp(host, port, allow_remote=d.tcp_allow_remote, control=d.tcp_control)
         for dev in self.config.devices:
             self._add_device(dev)
         for output in self.outputs:
