@@ -14,7 +14,8 @@ Rules (the XDG Base Directory spec, as every desktop daemon reads it):
 
 Both functions take the environment as an argument (default ``os.environ``) so
 tests never need to patch the process environment.  Nothing here touches the
-file system; ``ensure_private_dir`` is the one helper that does, for the server.
+file system but ``make_private_dirs``, ``check_not_link`` and ``ensure_private_dir``,
+the helpers the server and the state file create their directories with.
 ``parse_hostport`` is the one reader of ``HOST:PORT`` (config, daemon, client).
 """
 
@@ -85,8 +86,40 @@ def _fallback_socket_dir() -> Path:
     return Path(tempfile.gettempdir()) / f"arcball-hid-{_uid()}"
 
 
+def make_private_dirs(directory: Path) -> None:
+    """Create ``directory`` and any missing parent, each with mode 0700 whatever the umask
+    (``Path.mkdir(parents=True)`` gives the parents 0777 & ~umask).  Raises OSError."""
+    missing = []
+    d = directory
+    while not os.path.lexists(d):
+        missing.append(d)
+        if d.parent == d:
+            break
+        d = d.parent
+    for d in reversed(missing):
+        try:
+            os.mkdir(d, 0o700)
+        except FileExistsError:
+            continue  # made meanwhile (another daemon starting): it is checked like any existing one
+
+
+def check_not_link(directory: Path) -> None:
+    """Refuse a directory that is a symbolic link (planted there, it would send our files
+    elsewhere) or that anyone may write without the sticky bit (anyone could then replace
+    them).  Raises PermissionError naming it."""
+    st = os.lstat(directory)
+    if stat.S_ISLNK(st.st_mode):
+        raise PermissionError(f"{directory} is a symbolic link; refusing to create files through it")
+    if not stat.S_ISDIR(st.st_mode):
+        raise PermissionError(f"{directory} is not a directory")
+    if st.st_mode & stat.S_IWOTH and not st.st_mode & stat.S_ISVTX:
+        raise PermissionError(f"{directory} is writable by anyone and not sticky; refusing to put files there")
+
+
 def ensure_private_dir(path: Path) -> None:
-    """Create ``path``'s parent if missing (mode 0700).  Raises OSError if it cannot.
+    """Create ``path``'s parent if missing (mode 0700, its missing parents too), and refuse
+    a parent that is a symbolic link or world-writable without the sticky bit.  Raises
+    OSError (PermissionError for a refused directory) if it cannot.
 
     The fallback directory under the shared temp dir must also be ours: another
     user could have made ``/tmp/arcball-hid-$UID`` first and would then see (or
@@ -94,8 +127,8 @@ def ensure_private_dir(path: Path) -> None:
     open to group or others is refused (PermissionError).
     """
     parent = path.parent
-    if not parent.exists():
-        parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    make_private_dirs(parent)
+    check_not_link(parent)
     if parent == _fallback_socket_dir() and hasattr(os, "getuid"):
         st = os.lstat(parent)
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid() or st.st_mode & 0o077:

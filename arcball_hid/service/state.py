@@ -4,7 +4,10 @@ Rules:
 
 * The file is small JSON: ``{"version": 1, "devices": {"NAME": {"q": [w, x, y, z]}}}``.
 * It is written atomically: a temp file in the same directory, ``fsync``,
-  ``os.replace``, then ``fsync`` of the directory.  A crash at any point
+  ``os.replace``, then ``fsync`` of the directory.  The file is 0600 and the
+  directories made for it 0700 whatever the umask; a symbolic link planted at
+  the directory is refused and one at the file is replaced, never followed (nor
+  read through at start).  A crash at any point
   (even ``kill -9`` in the middle of a write) leaves either the old or the new
   file, never a torn one.
 * The daemon writes at most every ``interval_ms`` (default 100 ms) and only when
@@ -20,13 +23,15 @@ with bytes it took from ``snapshot()`` in the event loop.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Any
 
+from arcball_hid.paths import check_not_link, make_private_dirs
 from arcball_hid.wire import validate_quaternion
 
 log = logging.getLogger("arcball_hid.service.state")
@@ -65,31 +70,50 @@ def _reject(name: str) -> float:
     raise ValueError(f"{name} is not valid JSON")
 
 
+_TEMP_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+
+
 def write_atomic(path: Path, data: bytes) -> None:
-    """Replace ``path`` by ``data`` atomically and durably.  Raises OSError."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # A fresh temp name per write: two writes in flight at once (a worker thread's
-    # and the shutdown flush) must never share, truncate or rename each other's file.
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    tmp = Path(tmp_name)
+    """Replace ``path`` by ``data`` atomically and durably, mode 0600.  Raises OSError.
+
+    Missing directories are created 0700 whatever the umask.  Nothing is followed
+    through a symbolic link: the directory is opened with ``O_NOFOLLOW`` (a link
+    planted there is refused, PermissionError) and every step is relative to that
+    descriptor; a link planted at the file's own name is replaced, not written through.
+    """
+    make_private_dirs(path.parent)
+    check_not_link(path.parent)
+    dir_fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
     try:
+        # A fresh temp name per write: two writes in flight at once (a worker thread's
+        # and the shutdown flush) must never share, truncate or rename each other's file.
+        tmp = f".{path.name}.{secrets.token_hex(8)}.tmp"
+        fd = os.open(tmp, _TEMP_FLAGS, 0o600, dir_fd=dir_fd)
         try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # a failed write leaves no temp file behind
-        raise
-    # The rename is durable only once the directory entry is on disk.
-    dir_fd = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
-    try:
+            try:
+                view = memoryview(data)
+                while view:
+                    view = view[os.write(fd, view):]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path.name, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
+        except BaseException:
+            # A failed write leaves no temp file behind (gone already if the rename ran).
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp, dir_fd=dir_fd)
+            raise
+        # The rename is durable only once the directory entry is on disk.
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+def read_nofollow(path: Path) -> bytes:
+    """The file's bytes; a symbolic link at ``path`` is refused (OSError ELOOP), never followed."""
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    with os.fdopen(fd, "rb") as fh:
+        return fh.read()
 
 
 class StateFile:
@@ -111,7 +135,7 @@ class StateFile:
     def load(self) -> dict[str, Quat]:
         """Read the file; never raises.  Returns (and keeps) the orientations found."""
         try:
-            data = self.path.read_bytes()
+            data = read_nofollow(self.path)
         except FileNotFoundError:
             log.info("state file %s: none yet, starting at identity", self.path)
             return {}
