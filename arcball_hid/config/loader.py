@@ -102,6 +102,8 @@ class DaemonConfig:
     max_clients: int = setting(256, "clients connected at once, per socket (more are refused)", min=1, max=65536)
     commands_per_turn: int = setting(32, "commands of one client answered before the daemon serves the others "
                                          "and the devices", min=1, max=10_000)
+    serve_us_per_turn: int = setting(500, "microseconds spent answering commands per loop iteration, all clients "
+                                          "together, before the devices run again", min=50, max=100_000)
     command_rate: float = setting(2000.0, "commands per second per client (a faster client is slowed to this)",
                                   min=1.0, max=1e7)
     command_burst: int = setting(500, "commands a client may send at once before command_rate applies",

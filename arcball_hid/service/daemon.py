@@ -130,7 +130,8 @@ class Daemon:
         )
         d = config.daemon
         self.server = Server(self, max_line_bytes=d.max_line_bytes, limits=Limits(
-            max_clients=d.max_clients, commands_per_turn=d.commands_per_turn, command_rate=d.command_rate,
+            max_clients=d.max_clients, commands_per_turn=d.commands_per_turn,
+            serve_us_per_turn=d.serve_us_per_turn, command_rate=d.command_rate,
             command_burst=d.command_burst, subscribe_rate=d.subscribe_rate, subscribe_burst=d.subscribe_burst,
             client_budget_bytes=d.client_budget_bytes))
         self.devices: dict[str, DeviceRunner] = {}

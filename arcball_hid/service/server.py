@@ -28,7 +28,8 @@ What it does, and the rules it keeps:
 * The results of ``set`` and ``reset`` are published like any other update,
   so every subscriber sees the jump; the requester also gets a direct reply.
 * Commands are served in bounded slices, fairly: at most
-  ``Limits.commands_per_turn`` commands of one client per loop iteration (fewer
+  ``Limits.commands_per_turn`` commands of one client per loop iteration, and
+  ``serve_us_per_turn`` of serving for all clients together (fewer
   once its replies reach ``BATCH_WRITE_BYTES``); if more are waiting, the
   client's reading is paused and the rest is served from ``call_soon``, so the
   device readers and the other clients run between two slices of a client that
@@ -93,6 +94,8 @@ DEFAULT_HIGH_WATER = 64 * 1024
 # a batch after a long stall (hundreds of reports in one read) cannot push a slow client's
 # buffer far past high_water before pause_writing starts conflating.
 BATCH_WRITE_BYTES = 8 * 1024
+# status's max_client_backlog looks at every client: at most this often.
+BACKLOG_SAMPLE_NS = 100_000_000
 
 
 CONTROL_MODES = ("owner", "group", "anyone")
@@ -104,6 +107,7 @@ class Limits:
 
     max_clients: int = 256  # connections at once, per endpoint
     commands_per_turn: int = 32  # commands of one client served per loop iteration
+    serve_us_per_turn: int = 500  # time serving commands per loop iteration, all clients together
     command_rate: float = 2000.0  # commands per second per client, sustained
     command_burst: int = 500  # commands a client may send at once before the rate applies
     subscribe_rate: float = 10.0  # subscribes per second per client, sustained
@@ -327,16 +331,17 @@ class ClientSession(asyncio.Protocol):
             return
         server, conn = self.server, self.conn
         limit = server.limits.commands_per_turn
+        turn_ns = server.limits.serve_us_per_turn * 1000
         served = 0
         stopped = None  # why the slice ended early: "paused", "tokens" or "budget"
+        start = now = server._clock_ns()
         while True:
             if self.paused:
                 stopped = "paused"
                 break
-            if served >= limit:
+            if served >= limit or server._turn_spent_ns + (now - start) >= turn_ns:
                 stopped = "budget"
                 break
-            now = server._clock_ns()
             if self.commands.wait_ns(now):
                 stopped = "tokens"
                 break
@@ -357,6 +362,8 @@ class ClientSession(asyncio.Protocol):
                 return
             if conn.bytes_to_send >= BATCH_WRITE_BYTES:
                 self._write_now(conn.data_to_send())  # may pause_writing: the loop then stops
+            now = server._clock_ns()
+        server._spend(now - start)
         if served:
             self.counters["commands"] += served
             self.counters["slices"] += 1
@@ -438,6 +445,8 @@ class ClientSession(asyncio.Protocol):
                     return
                 self._subscribe(event)
             elif isinstance(event, wire.Unsubscribe):
+                if self.subscribed is not None:
+                    server.subscribers -= 1
                 self.subscribed = None
                 self.pending.clear()
                 conn.send(wire.Ok("unsubscribe", id=event.id))
@@ -491,6 +500,8 @@ class ClientSession(asyncio.Protocol):
             raise RuntimeError(f"current orientation cannot be encoded: {exc}") from None
         now = server._clock_ns()
         self.all_devices = event.devices is None
+        if self.subscribed is None:
+            server.subscribers += 1
         self.subscribed = frozenset(chosen)
         self.min_interval_ns = min_interval_ns
         self.next_ok_ns = {name: now + min_interval_ns for name in chosen} if min_interval_ns else {}
@@ -630,6 +641,12 @@ class Server:
         self._clock_ns = clock_ns
         self.started_ns = clock_ns()
         self.sessions: set[ClientSession] = set()
+        self.subscribers = 0  # sessions with a subscription, kept as they change
+        self._backlog_sample: tuple[int, int] | None = None  # (when, max_backlog then)
+        # The command-serving time of the current loop iteration, over every client: once
+        # it reaches limits.serve_us_per_turn the other clients' slices wait for the next.
+        self._turn_spent_ns = 0
+        self._turn_reset_scheduled = False
         self.seq: dict[str, int] = {}
         self.counters = {
             "connections": 0,
@@ -760,6 +777,19 @@ class Server:
         self._unix_paths.clear()
 
     # -- used by sessions -------------------------------------------------------
+    def _spend(self, ns: int) -> None:
+        """Count command-serving time against this loop iteration's budget.  The budget is
+        reset by a callback queued before any slice deferred to the next iteration (call_soon
+        is FIFO), so every iteration starts with the whole budget."""
+        self._turn_spent_ns += ns
+        if not self._turn_reset_scheduled:
+            self._turn_reset_scheduled = True
+            asyncio.get_running_loop().call_soon(self._reset_turn)
+
+    def _reset_turn(self) -> None:
+        self._turn_reset_scheduled = False
+        self._turn_spent_ns = 0
+
     def _attach(self, session: ClientSession) -> None:
         session.attached = True
         session.endpoint.clients += 1
@@ -769,6 +799,8 @@ class Server:
     def _detach(self, session: ClientSession) -> None:
         if session in self.sessions:
             session.endpoint.clients -= 1
+            if session.subscribed is not None:
+                self.subscribers -= 1
         session.attached = False
         self.sessions.discard(session)
         self._dirty.discard(session)
@@ -859,8 +891,14 @@ class Server:
                 session.flush()
 
     def max_backlog(self) -> int:
-        """The largest number of bytes any client has waiting (transport buffer + conflated lines)."""
-        return max((s.backlog_bytes() for s in self.sessions), default=0)
+        """The largest number of bytes any client has waiting (transport buffer + conflated lines).
+
+        It looks at every client, so it is computed at most every ``BACKLOG_SAMPLE_NS``: a
+        client pipelining ``status`` must not cost O(clients) per command."""
+        now = self._clock_ns()
+        if self._backlog_sample is None or now - self._backlog_sample[0] >= BACKLOG_SAMPLE_NS:
+            self._backlog_sample = (now, max((s.backlog_bytes() for s in self.sessions), default=0))
+        return self._backlog_sample[1]
 
     def status(self) -> dict[str, Any]:
         body: dict[str, Any] = {
@@ -868,7 +906,7 @@ class Server:
             "version": __version__,
             "uptime": round((self._clock_ns() - self.started_ns) / 1e9, 3),
             "clients": len(self.sessions),
-            "subscribers": sum(1 for s in self.sessions if s.subscribed is not None),
+            "subscribers": self.subscribers,
             "server": {**self.counters, "max_client_backlog": self.max_backlog()},
             "listening": list(self.addresses),
         }

@@ -179,3 +179,88 @@ def test_a_client_over_its_budget_is_aborted_counted_and_logged_once(tmp_path, c
         await server.close()
 
     run(body(), timeout=60)
+
+
+def test_all_clients_together_get_at_most_the_turns_serving_time_then_wait_for_the_next(tmp_path):
+    """Three clients pipelining at once, a clock that advances 100 us per reading: with
+    serve_us_per_turn = 500 the loop serves about five commands per iteration in all
+    (not 3 x commands_per_turn), and every client keeps being served (round robin)."""
+    clock = {"now": 0}
+
+    def ticking() -> int:
+        clock["now"] += 100_000
+        return clock["now"]
+
+    async def body():
+        server = await start(tmp_path, clock_ns=ticking,
+                             limits=Limits(commands_per_turn=32, serve_us_per_turn=500, command_rate=1e9,
+                                           command_burst=100_000))
+        loop = asyncio.get_running_loop()
+        n = 300
+        clients = [await raw_client(tmp_path) for _ in range(3)]
+        while len(server.sessions) < 3:
+            await asyncio.sleep(0.001)
+        readers = [asyncio.ensure_future(read_lines(c, n + 1)) for c in clients]
+        for c in clients:
+            await loop.sock_sendall(c, b'{"cmd":"ping"}\n' * n)
+        per_iteration, last = [], server.counters["commands"]
+        while server.counters["commands"] < 3 * n:
+            await asyncio.sleep(0)
+            now = server.counters["commands"]
+            per_iteration.append(now - last)
+            last = now
+        assert max(per_iteration) <= 8  # 500 us of 100 us commands, and one over at each slice's end
+        served = sorted(s.counters["slices"] for s in server.sessions)
+        assert served[0] >= n // 8  # everyone got slices all along, none starved
+        for r in readers:
+            assert len(await r) == n + 1
+        for c in clients:
+            c.close()
+        await server.close()
+
+    run(body(), timeout=60)
+
+
+def test_status_does_not_look_at_every_client_on_every_call(tmp_path, monkeypatch):
+    """max_client_backlog looks at every client: with 50 clients and 200 status commands
+    pipelined, it was 10 000 looks (the load test's O(clients) per status); now it is
+    sampled once per BACKLOG_SAMPLE_NS of the server's clock.  subscribers is exact."""
+    from arcball_hid.service import server as server_mod
+
+    looks = {"n": 0}
+    original = server_mod.ClientSession.backlog_bytes
+
+    def counted(self):
+        looks["n"] += 1
+        return original(self)
+
+    monkeypatch.setattr(server_mod.ClientSession, "backlog_bytes", counted)
+    clock = {"now": 0}
+
+    async def body():
+        server = await start(tmp_path, clock_ns=lambda: clock["now"])
+        idle = [await LineClient.open(sock_path(tmp_path)) for _ in range(49)]
+        subs = idle[:10]
+        for c in idle:
+            await c.recv()
+        for c in subs:
+            await c.send({"cmd": "subscribe"})
+            await c.recv()
+            await c.recv()
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        c.writer.write(b'{"cmd":"status"}\n' * 200)
+        replies = [await c.recv() for _ in range(200)]
+        assert all(r["clients"] == 50 and r["subscribers"] == 10 for r in replies)
+        assert looks["n"] < 200  # one sample of the 50, plus the budget check of each slice (its own client)
+        await subs[0].send({"cmd": "unsubscribe"})
+        await subs[0].recv()
+        await subs[1].close()
+        while len(server.sessions) > 49:
+            await asyncio.sleep(0.001)
+        assert server.status()["subscribers"] == 8
+        for x in (*idle, c):
+            await x.close()
+        await server.close()
+
+    run(body(), timeout=60)
