@@ -270,7 +270,9 @@ def main() -> int:
     ap.add_argument("--churn", type=int, default=1000, help="churning subscribers per load phase (default 1000)")
     ap.add_argument("--churn-concurrency", type=int, default=20, help="churners connected at once (default 20)")
     ap.add_argument("--stuck", type=int, default=100, help="clients that never read (default 100)")
-    ap.add_argument("--nice", type=int, default=10, help="niceness of the misbehaving clients (default 10)")
+    ap.add_argument("--nice", type=int, default=19,
+                    help="niceness of the misbehaving clients (default 19: on a shared machine their own CPU "
+                         "use must not starve the daemon and the good subscribers, whose figures these are)")
     ap.add_argument("--pause-ms", type=int, default=1, help="a monitor wake-up this late is a machine pause")
     ap.add_argument("--plot", type=Path, default=ROOT / "docs" / "load-rss.png", help="RSS plot (PNG)")
     ap.add_argument("--json", type=Path, help="also write every figure to this file")

@@ -264,3 +264,22 @@ def test_status_does_not_look_at_every_client_on_every_call(tmp_path, monkeypatc
         await server.close()
 
     run(body(), timeout=60)
+
+
+def test_a_client_that_pipelines_then_shuts_its_side_gets_every_reply_then_eof(tmp_path):
+    """``printf 'cmd\\n' x500 | socat - UNIX-CONNECT:...``: the slices must not lose the
+    commands that wait behind the first one when the client's EOF comes."""
+
+    async def body():
+        server = await start(tmp_path, limits=Limits(commands_per_turn=8))
+        loop = asyncio.get_running_loop()
+        s = await raw_client(tmp_path)
+        await loop.sock_sendall(s, b'{"cmd":"ping","id":1}\n' * 500)
+        s.shutdown(socket.SHUT_WR)
+        lines = await read_lines(s, 501)
+        assert [m["type"] for m in lines] == ["hello"] + ["ok"] * 500
+        assert await asyncio.wait_for(loop.sock_recv(s, 10), 5) == b""  # then the server closes
+        s.close()
+        await server.close()
+
+    run(body())
