@@ -294,7 +294,8 @@ class ClientSession(asyncio.Protocol):
         if not self.attached:
             return  # refused (too many clients): closing
         self.conn.receive_data(data)
-        self._serve()
+        if self._serve_handle is None:  # else a slice is due already and will take these too
+            self._serve()
 
     def eof_received(self) -> bool:
         return False  # close our side too
