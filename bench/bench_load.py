@@ -19,6 +19,10 @@ motion so that every report publishes; it records the instant before each
 * one pause monitor per CPU (the latency bench's): deliveries whose span
   overlapped a machine pause are left out of the "no pause" rows.
 
+The churn, stuck and flood clients run at nice 19 (``--nice``): their own
+speed is not measured, and on a shared 2-core machine their CPU use would
+otherwise starve the good subscribers' reader rather than load the daemon.
+
 Per input rate (1 kHz, then 8 kHz) there are three phases in the same daemon:
 **quiet** (the good subscribers alone), **load** (everything above) and
 **after** (the good subscribers alone again, the misbehaving ones gone).  Per
@@ -27,7 +31,7 @@ reports written against the daemon's transport and device counters (a missed
 report is a failure: exit 1), the daemon's CPU, and its RSS sampled from
 ``/proc/PID/status`` every 50 ms, plotted per rate into ``--plot``.
 
-    .venv/bin/python bench/bench_load.py                     # ~1 min: 8 s phases, 1000 churners
+    .venv/bin/python bench/bench_load.py                     # ~1.5 min: 8 s phases, 1000 churners
     .venv/bin/python bench/bench_load.py --seconds 300 --churn 30000   # the long version (~25 min)
 """
 
