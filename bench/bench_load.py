@@ -262,7 +262,7 @@ def plot(results: list[dict], path: Path) -> None:
         ax.set_ylabel("MiB")
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
-        ax.legend()
+        ax.legend(loc="lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
 
