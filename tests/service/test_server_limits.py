@@ -251,3 +251,18 @@ def test_the_real_daemon_with_hostile_device_names_from_the_config(tmp_path):
     assert sorted(state["devices"]) == sorted(names)
     lines = daemon.log_text().splitlines()
     assert lines and all(line.startswith("ts=") for line in lines), lines
+
+
+def test_the_daemon_exits_2_on_a_bad_limit_naming_file_key_and_expected(tmp_path):
+    import subprocess
+    import sys
+
+    from helpers.daemon import ROOT
+
+    path = tmp_path / "bad.toml"
+    path.write_text('[daemon]\ncontrol = "everyone"\n')
+    proc = subprocess.run([sys.executable, "-m", "arcball_hid", "run", "--config", str(path),
+                           "--socket", str(tmp_path / "s.sock"), "--state", str(tmp_path / "st.json")],
+                          capture_output=True, text=True, timeout=60, cwd=str(ROOT))
+    assert proc.returncode == 2
+    assert str(path) in proc.stderr and "daemon.control" in proc.stderr and "'owner', 'group', 'anyone'" in proc.stderr
