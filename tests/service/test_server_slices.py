@@ -56,7 +56,8 @@ async def read_lines(s: socket.socket, n: int, timeout: float = 20.0) -> list[di
 def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_between(tmp_path):
     """15 000 pings in one write (the outside load test's stall): at most
     commands_per_turn of them are answered per loop iteration, and a subscriber gets a
-    published message, and another client its ping reply, long before the flood is done."""
+    published message, another client its ping reply and a new connection its hello
+    long before the flood is done."""
 
     async def body():
         per_turn = 16
@@ -81,6 +82,7 @@ def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_betw
         await other.send({"cmd": "ping", "id": "other"})
         got = asyncio.ensure_future(sub.recv())
         pong = asyncio.ensure_future(other.recv())
+        newcomer = asyncio.ensure_future(LineClient.open(sock_path(tmp_path)))
         served_when = {}
         per_iteration = []
         last = server.counters["commands"]
@@ -89,12 +91,19 @@ def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_betw
             now = server.counters["commands"]
             per_iteration.append(now - last)
             last = now
-            for name, fut in (("sub", got), ("other", pong)):
+            for name, fut in (("sub", got), ("other", pong), ("newcomer", newcomer)):
                 if fut.done() and name not in served_when:
                     served_when[name] = now - base
+            if newcomer.done() and "hello" not in served_when:
+                hello = asyncio.ensure_future(newcomer.result().recv())
+                served_when["hello"] = -1
+            if served_when.get("hello") == -1 and hello.done():
+                served_when["hello"] = now - base
         assert max(per_iteration) <= per_turn + 1  # the flooder's slice, plus the other's ping
         assert (await got)["t"] == 42e-6 and (await pong)["id"] == "other"
         assert served_when["sub"] < n // 2 and served_when["other"] < n // 2
+        assert 0 <= served_when["hello"] < n // 2 and hello.result()["type"] == "hello"  # new connections too
+        await newcomer.result().close()
         lines = await replies
         assert [m["cmd"] for m in lines[1:]] == ["ping"] * n  # nothing lost, in order
         await sending
