@@ -249,7 +249,7 @@ class ClientSession(asyncio.Protocol):
         self.all_devices = False
         self.min_interval_ns = 0
         self.next_ok_ns: dict[str, int] = {}
-        self.pending: dict[str, bytes] = {}  # conflated: latest line per device, waiting to be sent
+        self.pending: dict[str, Numbered] = {}  # conflated: latest update per device, waiting to be sent
         self.queue: list[bytes] = []  # lines (or runs of lines) for the next write
         self.queued_bytes = 0
         self.queued_lines = 0
@@ -265,8 +265,9 @@ class ClientSession(asyncio.Protocol):
 
     # -- asyncio.Protocol -------------------------------------------------------
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.transport = transport
+        # Duck-typed: uvloop's transports implement asyncio.Transport's methods without
+        # deriving from it.
+        self.transport = transport  # type: ignore[assignment]
         transport.set_write_buffer_limits(high=self.server.high_water)
         peer = transport.get_extra_info("peername")
         self.peer = str(peer) if peer else "unix"
@@ -407,7 +408,7 @@ class ClientSession(asyncio.Protocol):
     def backlog_bytes(self) -> int:
         """Bytes waiting for this client: its transport buffer and its conflated lines."""
         size = self.transport.get_write_buffer_size() if self.transport is not None else 0
-        return size + sum(len(line) for line in self.pending.values()) + self.queued_bytes
+        return size + sum(len(update.line()) for update in self.pending.values()) + self.queued_bytes
 
     def _over_budget(self) -> bool:
         """Abort a client whose waiting output is beyond ``client_budget_bytes``."""
@@ -516,15 +517,19 @@ class ClientSession(asyncio.Protocol):
         subscribed = self.subscribed
         return subscribed is not None and (self.all_devices or device in subscribed)
 
-    def offer(self, device: str, line: bytes, now_ns: int) -> bool:
-        """Take one broadcast line.  Returns True when it was queued for the next write."""
+    def offer(self, device: str, update: Numbered, now_ns: int) -> bool:
+        """Take one broadcast update.  Returns True when it was queued for the next write.
+
+        Held updates stay unencoded: a rate-limited or paused subscriber takes one in
+        many, and only that one is encoded (``Numbered.line``)."""
         if self.min_interval_ns and now_ns < self.next_ok_ns.get(device, 0):
-            self._hold(device, line)
+            self._hold(device, update)
             self._arm_timer(self.next_ok_ns[device] - now_ns)
             return False
         if self.paused:
-            self._hold(device, line)
+            self._hold(device, update)
             return False
+        line = update.line()
         self.queue.append(line)
         self.queued_bytes += len(line)
         self.queued_lines += 1
@@ -534,7 +539,7 @@ class ClientSession(asyncio.Protocol):
             self.flush()  # may call pause_writing: the rest of the batch is then conflated
         return True
 
-    def offer_runs(self, runs: Sequence[tuple[bytes, int, int]], items: Sequence[tuple[str, bytes]]) -> None:
+    def offer_runs(self, runs: Sequence[tuple[bytes, int, int]], items: Sequence[tuple[str, Numbered]]) -> None:
         """``offer`` of every item, for a full-rate session that is not paused and wants every
         device in ``items``.  ``runs`` are the same lines joined into pieces of about
         BATCH_WRITE_BYTES, (bytes, first item, item after the last), built once for all such
@@ -554,11 +559,11 @@ class ClientSession(asyncio.Protocol):
                         self._hold(device, line)
                     return
 
-    def _hold(self, device: str, line: bytes) -> None:
+    def _hold(self, device: str, update: Numbered) -> None:
         if device in self.pending:
             self.counters["conflated"] += 1
             self.server.counters["conflated"] += 1
-        self.pending[device] = line
+        self.pending[device] = update
 
     def _arm_timer(self, delay_ns: int) -> None:
         if self._timer is None and self.transport is not None:
@@ -581,7 +586,7 @@ class ClientSession(asyncio.Protocol):
             if self.min_interval_ns and now < next_ok:
                 self._arm_timer(next_ok - now)
                 continue
-            self.queue.append(self.pending.pop(device))
+            self.queue.append(self.pending.pop(device).line())
             self.queued_lines += 1
             if self.min_interval_ns:
                 self.next_ok_ns[device] = now + self.min_interval_ns
@@ -600,18 +605,40 @@ class ClientSession(asyncio.Protocol):
             self.transport.write(data)
 
 
-def _runs(items: Sequence[tuple[str, bytes]]) -> list[tuple[bytes, int, int]]:
+class Numbered:
+    """One published orientation and its seq, encoded on first use and then kept.
+
+    A subscriber at 60 Hz takes one update in sixteen of a 1 kHz device, and a
+    paused one only the newest: encoding every update up front would mostly be
+    work for nobody.  Every subscriber that takes it gets the same bytes."""
+
+    __slots__ = ("orientation", "seq", "_line")
+
+    def __init__(self, orientation: Orientation, seq: int) -> None:
+        self.orientation = orientation
+        self.seq = seq
+        self._line: bytes | None = None
+
+    def line(self) -> bytes:
+        line = self._line
+        if line is None:
+            line = self._line = wire.encode_orientation(self.orientation, self.seq)
+        return line
+
+
+def _runs(items: Sequence[tuple[str, Numbered]]) -> list[tuple[bytes, int, int]]:
     """The lines of ``items`` joined into pieces of at least BATCH_WRITE_BYTES (the last may be
     shorter): (bytes, index of its first item, index after its last)."""
+    lines = [update.line() for _, update in items]
     runs = []
     first = size = 0
-    for i, (_, line) in enumerate(items):
+    for i, line in enumerate(lines):
         size += len(line)
         if size >= BATCH_WRITE_BYTES:
-            runs.append((b"".join(line for _, line in items[first:i + 1]), first, i + 1))
+            runs.append((b"".join(lines[first:i + 1]), first, i + 1))
             first, size = i + 1, 0
-    if first < len(items):
-        runs.append((b"".join(line for _, line in items[first:]), first, len(items)))
+    if first < len(lines):
+        runs.append((b"".join(lines[first:]), first, len(lines)))
     return runs
 
 
@@ -841,7 +868,7 @@ class Server:
         if len(orientations) == 1:  # the usual read at 1 kHz: the plain path is the cheaper one
             self._offer(orientations[0])
         elif orientations:
-            items = [(o.device, self._number(o)) for o in orientations]
+            items = [(o.device, self._number(o)) for o in orientations]  # encoded on first use
             now = self._clock_ns()
             devices = {device for device, _ in items}
             runs: list[tuple[bytes, int, int]] | None = None
@@ -862,22 +889,22 @@ class Server:
                         dirty.add(session)
         self._flush_all()
 
-    def _number(self, orientation: Orientation) -> bytes:
-        """Number one orientation (per device) and encode it, once for every subscriber."""
+    def _number(self, orientation: Orientation) -> Numbered:
+        """Number one orientation (per device); it is encoded once, when a subscriber first takes it."""
         device = orientation.device
         seq = self.seq.get(device, 0) + 1
         self.seq[device] = seq
         self.counters["published"] += 1
-        return wire.encode_orientation(orientation, seq)
+        return Numbered(orientation, seq)
 
     def _offer(self, orientation: Orientation) -> int:
-        """Number, encode and offer one orientation to each subscriber."""
-        line = self._number(orientation)
+        """Number one orientation and offer it to each subscriber."""
+        update = self._number(orientation)
         device = orientation.device
         now = self._clock_ns()
         dirty = self._dirty
         for session in self.sessions:
-            if session.wants(device) and session.offer(device, line, now):
+            if session.wants(device) and session.offer(device, update, now):
                 dirty.add(session)
         return self.seq[device]
 
