@@ -96,6 +96,8 @@ DEFAULT_HIGH_WATER = 64 * 1024
 BATCH_WRITE_BYTES = 8 * 1024
 # status's max_client_backlog looks at every client: at most this often.
 BACKLOG_SAMPLE_NS = 100_000_000
+# A client slowed to its command rate is looked at again after at least this long.
+THROTTLE_MIN_NS = 1_000_000
 
 
 CONTROL_MODES = ("owner", "group", "anyone")
@@ -140,12 +142,13 @@ class TokenBucket:
             return True
         return False
 
-    def wait_ns(self, now_ns: int) -> int:
-        """How long until the next token (0 if there is one now)."""
+    def wait_ns(self, now_ns: int, n: int = 1) -> int:
+        """How long until there are ``n`` tokens (at most the burst; 0 if there are now)."""
         self._refill(now_ns)
-        if self.tokens >= 1.0:
+        want = min(float(n), self.burst)
+        if self.tokens >= want:
             return 0
-        return int((1.0 - self.tokens) * 1e9 / self.rate) + 1
+        return int((want - self.tokens) * 1e9 / self.rate) + 1
 
 
 def peer_credentials(transport: Any) -> tuple[int, int, int] | None:
@@ -295,8 +298,11 @@ class ClientSession(asyncio.Protocol):
         if not self.attached:
             return  # refused (too many clients): closing
         self.conn.receive_data(data)
-        if self._serve_handle is None:  # else a slice is due already and will take these too
-            self._serve()
+        # Serve from the ready queue, never from the read callback itself: then each client
+        # has at most one slice per loop iteration on either loop (uvloop runs the ready
+        # queue in the same iteration as the reads, asyncio in the next), and the turn's
+        # budget reset, queued before, comes first.  If a slice is due already it takes these.
+        self._schedule_serve(0)
 
     def eof_received(self) -> bool:
         return False  # close our side too
@@ -379,7 +385,11 @@ class ClientSession(asyncio.Protocol):
         elif stopped == "tokens":
             self.counters["throttled"] += 1
             server.counters["throttled"] += 1
-            self._schedule_serve(self.commands.wait_ns(server._clock_ns()))
+            # Wait for a whole slice's worth of tokens, and never less than THROTTLE_MIN_NS:
+            # waking for every single token would be thousands of wake-ups a second (and a
+            # spin on a loop whose timers round sub-millisecond delays down to zero).
+            wait = self.commands.wait_ns(server._clock_ns(), limit)
+            self._schedule_serve(max(THROTTLE_MIN_NS, wait))
         # "paused": resume_writing schedules the next slice.
         self._update_reading()
 

@@ -61,8 +61,10 @@ def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_betw
 
     async def body():
         per_turn = 16
+        # The per-turn time budget is another test's (with a clock it controls): here only
+        # the count bounds a slice, so a slice cut short by a slow machine cannot blur it.
         server = await start(tmp_path, limits=Limits(commands_per_turn=per_turn, command_burst=100_000,
-                                                     command_rate=1e9))
+                                                     command_rate=1e9, serve_us_per_turn=100_000))
         sub = await LineClient.open(sock_path(tmp_path))
         other = await LineClient.open(sock_path(tmp_path))
         await sub.recv()
@@ -289,6 +291,25 @@ def test_a_client_that_pipelines_then_shuts_its_side_gets_every_reply_then_eof(t
         assert [m["type"] for m in lines] == ["hello"] + ["ok"] * 500
         assert await asyncio.wait_for(loop.sock_recv(s, 10), 5) == b""  # then the server closes
         s.close()
+        await server.close()
+
+    run(body())
+
+
+def test_a_throttled_client_is_woken_once_per_slice_of_tokens_not_per_token(tmp_path):
+    """At 100 commands/s, 5 per slice, 60 pipelined pings: the burst (10), then about one
+    wake-up per 5 tokens.  Waking per token was 50 wake-ups here, and on uvloop (timers
+    in whole milliseconds) a spin: 280 000 wake-ups in 8 s under bench_load's flood."""
+
+    async def body():
+        server = await start(tmp_path, limits=Limits(command_rate=100.0, command_burst=10, commands_per_turn=5))
+        c = await LineClient.open(sock_path(tmp_path))
+        await c.recv()
+        c.writer.write(b'{"cmd":"ping"}\n' * 60)
+        got = [await c.recv(timeout=10) for _ in range(60)]
+        assert all(m["cmd"] == "ping" for m in got)
+        assert 1 <= server.counters["throttled"] <= 12
+        await c.close()
         await server.close()
 
     run(body())
