@@ -250,6 +250,7 @@ def plot(results: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     rates = sorted({r["rate"] for r in results})
+    top = max(kib / 1024 for r in results for _, kib in r["rss"])
     fig, axes = plt.subplots(1, len(rates), figsize=(6 * len(rates), 4), squeeze=False)
     for ax, rate in zip(axes[0], rates):
         offset = 0.0
@@ -260,7 +261,7 @@ def plot(results: list[dict], path: Path) -> None:
         ax.set_title(f"daemon RSS, {rate} Hz input")
         ax.set_xlabel("s (phases back to back)")
         ax.set_ylabel("MiB")
-        ax.set_ylim(bottom=0)
+        ax.set_ylim(0, top * 1.15)  # one scale for every rate, with room above the highest line
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right")
     fig.tight_layout()
