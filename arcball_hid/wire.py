@@ -82,8 +82,9 @@ TOO_MANY_CLIENTS = "too_many_clients"  # the endpoint is full; the server closes
 MAX_INT_DIGITS = 4300
 
 
-def _reject_constant(name: str) -> float:
-    # json.loads accepts NaN/Infinity by default; the protocol does not.
+def reject_constant(name: str) -> float:
+    """``json.loads(..., parse_constant=reject_constant)``: refuse NaN/Infinity/-Infinity, which
+    json.loads accepts by default and JSON (RFC 8259) does not; the state file uses it too."""
     raise ValueError(f"{name} is not valid JSON")
 
 
@@ -106,7 +107,7 @@ def _parse_int(text: str) -> int:
 
 
 def _loads(line: bytes) -> Any:
-    return json.loads(line.decode("utf-8"), parse_constant=_reject_constant, parse_int=_parse_int)
+    return json.loads(line.decode("utf-8"), parse_constant=reject_constant, parse_int=_parse_int)
 
 
 def encode(obj: dict[str, Any]) -> bytes:
@@ -475,8 +476,9 @@ def _floats(values: Any) -> str:
 
 def encode_orientation(o: Orientation, seq: int) -> bytes:
     """The stream line for ``o``: the same bytes as
-    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, in 40% of the time
-    (the daemon encodes every orientation once, at up to 8 kHz).  Raises ValueError on NaN/inf."""
+    ``encode(OrientationMessage.from_orientation(o, seq).to_json())``, without building the
+    message and its dict (the daemon encodes every orientation once, at up to 8 kHz).
+    Raises ValueError on NaN/inf."""
     # One f-string of reprs (repr of a finite float is what json.dumps writes), and one
     # finiteness test on the sum: a NaN or infinity anywhere makes it non-finite.
     w, x, y, z = o.q

@@ -55,9 +55,8 @@ def _accessible(node: str) -> bool:
 
 def hid_entries() -> list[Entry]:
     """One entry per hidraw node that hidapi enumerates."""
-    try:
-        import hid
-    except ImportError:
+    hid = hidraw_source.hidapi()
+    if hid is None:
         return []
     by_path: dict[str, list[dict]] = {}
     for e in hid.enumerate():
@@ -131,7 +130,7 @@ def evdev_entries() -> list[Entry]:
                              reason=f"cannot open: {exc.strerror or exc}"))
             continue
         else:
-            caps = dev.capabilities()
+            caps = dev.capabilities(absinfo=False)  # codes only: with absinfo, EV_ABS holds (code, AbsInfo) pairs
             rel, absolute = list(caps.get(EV_REL, [])), list(caps.get(EV_ABS, []))
             name, vid, pid = dev.name, dev.info.vendor, dev.info.product
             dev.close()

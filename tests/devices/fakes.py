@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import errno
+import time
 from collections import namedtuple
 from dataclasses import dataclass, field
 
@@ -111,12 +112,19 @@ class FakeEndpoint:
     owner: "FakeUsbDevice | None" = None
 
     def read(self, size: int, timeout: int = 0) -> bytes:
+        """One interrupt transfer: the next queued report, waiting up to ``timeout`` ms as libusb does
+        (the backend calls it from its reader thread)."""
         dev = self.owner
-        if not dev.present:
-            raise usb.core.USBError("No such device", errno=errno.ENODEV)
-        if dev.queue:
-            return dev.queue.pop(0)[:size]
-        raise usb.core.USBTimeoutError("Operation timed out", errno=errno.ETIMEDOUT)
+        dev.reads += 1
+        deadline = time.monotonic() + timeout / 1000
+        while True:
+            if not dev.present:
+                raise usb.core.USBError("No such device", errno=errno.ENODEV)
+            if dev.queue:
+                return dev.queue.pop(0)[:size]
+            if time.monotonic() >= deadline:
+                raise usb.core.USBTimeoutError("Operation timed out", errno=errno.ETIMEDOUT)
+            time.sleep(0.001)
 
 
 @dataclass
@@ -145,6 +153,7 @@ class FakeUsbDevice:
         self.calls: list[tuple] = []
         self.present = True
         self.queue: list[bytes] = []
+        self.reads = 0  # transfers started (the reader thread starts the next one once a report is queued)
         for i in interfaces:
             for e in i.endpoints:
                 e.owner = self
@@ -216,15 +225,29 @@ class FakeEvdevNode:
         self.readable = True
         self.grabbed = False
         self.grabs = 0
+        self.ioctls: list[tuple[int, bytes]] = []  # (request, argument) of each ioctl our code made on it
+        self.clock_ioctl = True  # False: a kernel without EVIOCSCLOCKID (before 3.4) refuses it
 
-    def push(self, *events: tuple[int, int, int]) -> None:
-        self.batches.append([evdev.InputEvent(0, 0, t, c, v) for t, c, v in events])
+    def push(self, *events: tuple[int, int, int], t_us: int = 0) -> None:
+        """Queue one read's events, stamped ``t_us`` (the kernel stamps a frame's events alike)."""
+        sec, usec = divmod(t_us, 1_000_000)
+        self.batches.append([evdev.InputEvent(sec, usec, t, c, v) for t, c, v in events])
+
+    def push_frames(self, *frames: tuple[int, list[tuple[int, int, int]]]) -> None:
+        """Queue one read of several frames: ``(t_us, events)`` each, SYN_REPORT added after each."""
+        batch = []
+        for t_us, events in frames:
+            sec, usec = divmod(t_us, 1_000_000)
+            batch += [evdev.InputEvent(sec, usec, t, c, v) for t, c, v in (*events, (0, 0, 0))]
+        self.batches.append(batch)
 
 
 class FakeInputDevice:
     """Stands in for ``evdev.InputDevice(path)``."""
 
     nodes: dict[str, FakeEvdevNode] = {}
+    fds: dict[int, FakeEvdevNode] = {}
+    opened = 0
 
     def __init__(self, path: str) -> None:
         node = self.nodes.get(path)
@@ -233,11 +256,17 @@ class FakeInputDevice:
         if not node.readable:
             raise PermissionError(13, "Permission denied", path)
         self.node, self.path = node, path
+        FakeInputDevice.opened += 1
+        self.fd = FAKE_FD_BASE + FakeInputDevice.opened  # what python-evdev's os.open gave; see fake_ioctl
+        FakeInputDevice.fds[self.fd] = node
         self.name, self.phys, self.uniq = node.name, "usb-0000:00:14.0-1/input0", ""
         self.info = DeviceInfoTuple(3, node.vendor, node.product, 0x111)
 
     def capabilities(self, verbose: bool = False, absinfo: bool = True) -> dict:
-        return self.node.caps
+        if absinfo:
+            return self.node.caps
+        # As python-evdev: without absinfo, EV_ABS lists bare codes.
+        return {t: [c[0] if isinstance(c, tuple) else c for c in codes] for t, codes in self.node.caps.items()}
 
     def active_keys(self) -> list[int]:
         return sorted(self.node.keys_down)
@@ -267,3 +296,36 @@ class FakeInputDevice:
 
     def close(self) -> None:
         self.node.grabbed = False
+
+
+FAKE_FD_BASE = 1 << 20  # above any descriptor this process has open
+
+
+def fake_ioctl(real_ioctl):
+    """``fcntl.ioctl`` for the evdev backend: on a fake node's descriptor it records the call
+    (python-evdev wraps no EVIOCSCLOCKID, so the backend issues that one itself), anything
+    else goes to the real call."""
+
+    def ioctl(fd, request, arg=0, *rest):
+        node = FakeInputDevice.fds.get(fd)
+        if node is None:
+            return real_ioctl(fd, request, arg, *rest)
+        node.ioctls.append((request, bytes(arg) if isinstance(arg, (bytes, bytearray)) else arg))
+        if not node.clock_ioctl:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return arg
+
+    return ioctl
+
+
+def install_evdev(monkeypatch, nodes: list[FakeEvdevNode]) -> None:
+    import fcntl
+    import types
+
+    from arcball_hid.sources import evdev as evdev_source
+
+    FakeInputDevice.nodes = {n.path: n for n in nodes}
+    monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
+    monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))
+    # Only the backend's own view of fcntl: the rest of the process keeps the real module.
+    monkeypatch.setattr(evdev_source, "fcntl", types.SimpleNamespace(ioctl=fake_ioctl(fcntl.ioctl)))

@@ -15,15 +15,15 @@ import io
 import os
 import shutil
 import socket
+import sys
 import time
 
-import evdev
 import hid
 import pytest
 from devices import DATA, load_hex
 from devices.fakes import (
-    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInputDevice, FakeInterface, FakeUsbDevice, HidWorld,
-    hid_class_descriptor, install_usb,
+    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInterface, FakeUsbDevice, HidWorld, hid_class_descriptor,
+    install_evdev, install_usb,
 )
 
 from arcball_hid.errors import SourceError
@@ -33,6 +33,7 @@ from arcball_hid.reports import RawReport
 from arcball_hid.sources import hidraw as hidraw_module
 from arcball_hid.sources import open_source
 from arcball_hid.sources.base import Connected, Disconnected, Source
+from arcball_hid.sources.evdev import EvdevSource
 
 MS = load_hex(DATA / "descriptors" / "microsoft-optical-mouse-tilt-wheel.hex")[0]
 KENSINGTON = load_hex(DATA / "descriptors" / "kensington-expert-mouse-pro-trackball.hex")[0]
@@ -45,12 +46,24 @@ def fast_reconnect(monkeypatch):
     monkeypatch.setattr(Source, "RECONNECT_DELAY_S", 0.01)
 
 
+def one_by_one(event) -> list:
+    """events() yields one list per read: its reports one by one, for tests about their content."""
+    return event if isinstance(event, list) else [event]
+
+
 async def run_script(source, script):
-    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop."""
+    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop.
+    ``seen`` holds the reports one by one (``reads`` the lists events() yielded)."""
     seen = []
+    reads = []
     async for event in source.events():
-        seen.append(event)
-        if script(event, seen) or len(seen) > 500:
+        if isinstance(event, list):
+            reads.append(event)
+        stop = False
+        for item in one_by_one(event):
+            seen.append(item)
+            stop = stop or script(item, seen)
+        if stop or len(seen) > 500:
             break
     await source.close()
     return seen
@@ -58,6 +71,7 @@ async def run_script(source, script):
 
 def install_hid(monkeypatch, devices):
     world = HidWorld(devices)
+    monkeypatch.setattr(hidraw_module, "HIDAPI_MODULES", ("hid",))  # the fakes stand in for module hid
     monkeypatch.setattr(hid, "enumerate", world.enumerate)
     monkeypatch.setattr(hid, "device", world.device)
     return world
@@ -102,6 +116,31 @@ def test_hid_source_picks_the_pointer_interface_and_the_serial(monkeypatch):
     assert seen[0].info.phys == "/dev/hidraw3"
     seen = asyncio.run(run_script(open_source("hid:047d:1002?interface=0"), lambda e, s: True))
     assert seen[0].info.phys == "/dev/hidraw1"
+
+
+def test_hid_source_waits_for_its_pointer_and_never_takes_the_keyboard_with_its_ids(monkeypatch):
+    # QEMU's usb-kbd and usb-mouse are both 0627:0001: while the mouse is unplugged the
+    # keyboard is the only match, and "else the first" must not take it (a real kernel did).
+    keyboard = FakeHid(b"/dev/hidraw0", 0x0627, 0x0001, KEYBOARD, usage=6, queue=[b"\x00"])
+    mouse = FakeHid(b"/dev/hidraw1", 0x0627, 0x0001, MS, queue=[b"\x11\x01\x05\xfb\x00\x00"])
+    install_hid(monkeypatch, [keyboard, mouse])
+    source = open_source("hid:0627:0001")
+    source.RECONNECT_DELAY_S = 0.01
+    waits = []
+
+    def script(event, seen):
+        if isinstance(event, RawReport) and mouse.present and len(seen) < 5:
+            mouse.present = False  # unplugged: the read fails, then only the keyboard matches
+        if isinstance(event, Disconnected) and "no pointer interface" in event.reason:
+            waits.append(event.reason)
+            if len(waits) == 3:
+                mouse.present = True
+                mouse.queue.append(b"\x11\x00\x07\x00\x00\x00")
+        return sum(isinstance(e, RawReport) for e in seen) == 2
+
+    seen = asyncio.run(run_script(source, script))
+    assert [e.info.phys for e in seen if isinstance(e, Connected)] == ["/dev/hidraw1", "/dev/hidraw1"]
+    assert keyboard.opens == 0 and "0627:0001" in waits[0]
 
 
 class HidrawNodes:
@@ -173,22 +212,26 @@ def test_hidraw_reads_the_node_itself_without_polling_and_reconnects(monkeypatch
         loop = asyncio.get_running_loop()
         source = open_source("hidraw:/dev/hidraw7")
         seen, idle = [], {}
-        async for event in source.events():
-            seen.append(event)
-            connects = sum(isinstance(e, Connected) for e in seen)
-            got = [e for e in seen if isinstance(e, RawReport)]
-            if isinstance(event, Connected) and connects == 1:
-                for r in reports:
-                    nodes.send("/dev/hidraw7", r)
-            elif isinstance(event, RawReport) and len(got) == len(reports):
-                # Everything read: now idle for 0.3 s, then unplug.
-                idle["start"] = len(drains)
-                loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
-            elif isinstance(event, Disconnected):
-                nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
-            elif isinstance(event, Connected) and connects == 2:
-                nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
-            elif isinstance(event, RawReport) and connects == 2:
+        done = False
+        async for batch in source.events():
+            for event in one_by_one(batch):
+                seen.append(event)
+                connects = sum(isinstance(e, Connected) for e in seen)
+                got = [e for e in seen if isinstance(e, RawReport)]
+                if isinstance(event, Connected) and connects == 1:
+                    for r in reports:
+                        nodes.send("/dev/hidraw7", r)
+                elif isinstance(event, RawReport) and len(got) == len(reports):
+                    # Everything read: now idle for 0.3 s, then unplug.
+                    idle["start"] = len(drains)
+                    loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
+                elif isinstance(event, Disconnected):
+                    nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
+                elif isinstance(event, Connected) and connects == 2:
+                    nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
+                elif isinstance(event, RawReport) and connects == 2:
+                    done = True
+            if done:
                 break
         await source.close()
         return seen, idle
@@ -415,12 +458,6 @@ def evdev_mouse() -> FakeEvdevNode:
     return FakeEvdevNode("/dev/input/event5", "Kensington SlimBlade Trackball", caps)
 
 
-def install_evdev(monkeypatch, nodes):
-    FakeInputDevice.nodes = {n.path: n for n in nodes}
-    monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
-    monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))
-
-
 def test_evdev_source_grabs_synthesizes_hid_and_packs_frames(monkeypatch):
     node = evdev_mouse()
     node.keys_down = {0x111}  # right button already held when we connect
@@ -511,3 +548,93 @@ def test_usb_without_a_libusb_backend_says_what_to_install(monkeypatch):
     source = open_source("usb:047d:1002")
     with pytest.raises(SourceError, match="libusb-1.0"):
         asyncio.run(source._connect())
+
+
+def test_evdev_frames_carry_the_kernels_event_time_on_the_monotonic_clock(monkeypatch):
+    """Three frames made 4 ms apart but read together (one read, as after a busy loop):
+    each report carries its SYN_REPORT's sec/usec, so the filters see the 4 ms steps,
+    not the microseconds between packing them; on connect the node's clock was set to
+    CLOCK_MONOTONIC (linux/input.h: EVIOCSCLOCKID = _IOW('E', 0xa0, int)), as libinput does."""
+    import struct
+
+    node = evdev_mouse()
+    base = 5_123_456_789  # microseconds on the monotonic clock: 5123.456789 s
+    node.push_frames((base, [(2, 0, 1)]), (base + 4000, [(2, 0, 2)]), (base + 8000, [(2, 0, 3)]))
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    reads = []
+
+    async def body():
+        async for event in source.events():
+            if isinstance(event, list):
+                reads.append(event)
+                break
+        await source.close()
+
+    asyncio.run(asyncio.wait_for(body(), 10))
+    ev_ioc_w, ev_ioc_size, clock_monotonic = 1, 4, 1  # _IOC_WRITE, sizeof(int), CLOCK_MONOTONIC
+    request = ev_ioc_w << 30 | ev_ioc_size << 16 | ord("E") << 8 | 0xA0
+    assert node.ioctls == [(request, struct.pack("i", clock_monotonic))]
+    assert len(reads) == 1 and [r.t_us for r in reads[0]] == [base, base + 4000, base + 8000]
+    assert source.counters["read_stamped"] == 0
+
+
+def test_evdev_without_the_clock_ioctl_stamps_at_the_read_and_says_so(monkeypatch):
+    """A kernel that refuses EVIOCSCLOCKID stamps events with CLOCK_REALTIME, a time base
+    no other source uses: the source stamps such frames with the host's monotonic clock
+    at the read instead, and counts that in ``read_stamped``."""
+    node = evdev_mouse()
+    node.clock_ioctl = False
+    node.push_frames((1_700_000_000_000_000, [(2, 0, 1)]))  # a wall-clock stamp: not used
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    lo = time.monotonic_ns() // 1000
+    seen = asyncio.run(run_script(source, lambda e, s: isinstance(e, RawReport)))
+    hi = time.monotonic_ns() // 1000
+    assert lo <= seen[-1].t_us <= hi
+    assert source.counters["read_stamped"] == 1
+
+
+def test_usb_reports_queued_past_the_bound_drop_the_oldest_and_are_counted(monkeypatch):
+    """A consumer that stops reading (the loop blocked here on purpose) cannot grow the
+    reader thread's queue without bound: past MAX_QUEUE the oldest reports go, counted."""
+    from arcball_hid.sources import usb as usb_module
+
+    monkeypatch.setattr(usb_module, "MAX_QUEUE", 3)
+    dev = usb_trackball()
+    install_usb(monkeypatch, [dev])
+    packets = [bytes([0, i, 0, 0, 0]) for i in range(1, 6)]
+
+    async def body():
+        source = open_source("usb:047d:1002")
+        async for event in source.events():
+            if isinstance(event, Connected):
+                break
+        task = asyncio.ensure_future(source._read())  # starts the reader thread
+        await asyncio.sleep(0)
+        started = dev.reads
+        dev.queue.extend(packets)
+        deadline = time.monotonic() + 10
+        while dev.reads < started + len(packets) + 1:  # block the loop until all 5 are taken
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        unread = source.has_unread()  # taken by the thread, not yet handed over: ticks wait
+        got = await asyncio.wait_for(task, 10)
+        assert unread and not source.has_unread()
+        counters = dict(source.counters)
+        await source.close()
+        return got, counters
+
+    got, counters = asyncio.run(asyncio.wait_for(body(), 20))
+    assert [r.data for r in got] == packets[2:]
+    assert counters["dropped"] == 2
+
+
+def test_hidapi_on_linux_is_its_hidraw_backend():
+    # hidapi's wheels build module "hid" on libusb; its paths ("1-1:1.0") are no hidraw
+    # node, so hid: would never read the node (seen in the kernel tier).
+    module = hidraw_module.hidapi()
+    if sys.platform.startswith("linux"):
+        assert module.__name__ == "hidraw"
+    else:
+        assert module.__name__ == "hid"
