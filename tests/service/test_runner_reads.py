@@ -130,6 +130,7 @@ def test_evdev_one_read_of_several_frames_is_one_write(monkeypatch, writes):
 def test_hidapi_polling_one_read_of_several_reports_is_one_write(monkeypatch, tmp_path, writes):
     mouse = FakeHid(b"/dev/hidraw4", 0x1234, 0x0001, ButtonMouse.descriptor(), product="Test Button Mouse")
     world = HidWorld([mouse])
+    monkeypatch.setattr(hidraw_module, "HIDAPI_MODULES", ("hid",))  # the fakes stand in for module hid
     monkeypatch.setattr(hid, "enumerate", world.enumerate)
     monkeypatch.setattr(hid, "device", world.device)
     monkeypatch.setattr(hidraw_module, "SYSFS_HIDRAW", tmp_path / "no-sysfs")  # hidapi reads, polling
