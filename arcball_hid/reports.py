@@ -93,7 +93,10 @@ class Orientation:
     ``q`` is a unit quaternion ``(w, x, y, z)`` in the view frame (x right, y up,
     z toward the viewer).  ``arc`` is the rubber-band arc ``(p0, p1)`` of the drag
     in progress (ball points), ``axis`` the constraint axis in effect (view frame),
-    both ``None`` when not dragging / unconstrained.
+    both ``None`` when not dragging / unconstrained.  ``axes`` is the armed
+    constraint's axis set (view frame) and ``hover`` the axis a drag starting
+    now would take (the paper's highlighted arc), both ``None`` when no
+    constraint is armed.
     """
 
     t_us: int
@@ -102,3 +105,5 @@ class Orientation:
     dragging: bool = False
     arc: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     axis: tuple[float, float, float] | None = None
+    axes: tuple[tuple[float, float, float], ...] | None = None
+    hover: tuple[float, float, float] | None = None

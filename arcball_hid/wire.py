@@ -267,10 +267,61 @@ class Ping(_PlainCommand):
     CMD: ClassVar[str] = "ping"
 
 
-Command = Union[Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping]
-COMMANDS: dict[str, Any] = {c.CMD: c for c in (Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping)}
+DRAG_PHASES = ("begin", "move", "end", "hover")
+# drag's x and y: ball radii from the centre; the web device's area reaches 2 radii, so
+# the cursor can leave the circle and wrap around (the paper's wrap-around).
+DRAG_REACH = 2.0
+DRAG_MAX_BUTTON = 8
+
+
+@dataclass(frozen=True, slots=True)
+class Drag:
+    """Pointer input for a ``web:`` device: the page's mouse or finger (docs/protocol.md).
+
+    ``x``, ``y``: the cursor in ball radii from the circle's centre, x right, y up,
+    finite, clamped to ``DRAG_REACH``.  ``buttons``: a bit mask, bit 0 = button 1
+    (the drag button), bit 1 = button 2 ... up to ``DRAG_MAX_BUTTON``.  ``phase``
+    ``begin``/``move``/``end`` press, move and release button 1 (``buttons`` adds
+    the modifiers); ``hover`` moves without it (the nearest constraint arc follows).
+    """
+
+    CMD: ClassVar[str] = "drag"
+    phase: str
+    x: float
+    y: float
+    buttons: int = 0
+    device: str | None = None
+    id: Id = None
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Drag:
+        phase = data.get("phase")
+        if phase not in DRAG_PHASES:
+            raise ValueError(f"phase must be one of {', '.join(DRAG_PHASES)}")
+        x = _finite_float(data.get("x"), "x")
+        y = _finite_float(data.get("y"), "y")
+        buttons = data.get("buttons", 0)
+        if isinstance(buttons, bool) or not isinstance(buttons, int) or not 0 <= buttons < 1 << DRAG_MAX_BUTTON:
+            raise ValueError(f"buttons must be an integer bit mask from 0 to {(1 << DRAG_MAX_BUTTON) - 1}")
+        x = max(-DRAG_REACH, min(DRAG_REACH, x))
+        y = max(-DRAG_REACH, min(DRAG_REACH, y))
+        return cls(phase=phase, x=x, y=y, buttons=buttons, device=_opt_device(data), id=data.get("id"))
+
+    @property
+    def button_mask(self) -> int:
+        """The buttons held after this event: button 1 follows the phase, the others ``buttons``."""
+        held = self.phase in ("begin", "move")
+        return (self.buttons & ~1) | (1 if held else 0)
+
+    def to_json(self) -> dict[str, Any]:
+        return _command_json(self)
+
+
+Command = Union[Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping, Drag]
+COMMANDS: dict[str, Any] = {c.CMD: c for c in (Subscribe, Unsubscribe, Get, Set, Reset, Status, Ping, Drag)}
 # The commands that change state: refused with FORBIDDEN to a read-only peer.  A new
-# command that changes state goes here too.
+# command that changes state goes here too.  ``drag`` is not one: it is pointer input, and
+# only a ``web:`` device (the page's own, which nothing else drives) takes it.
 CONTROL_COMMANDS: tuple[type, ...] = (Set, Reset)
 
 
@@ -377,14 +428,20 @@ class OrientationMessage:
     arc: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     axis: tuple[float, float, float] | None = None
     id: Id = None
+    # The armed constraint's axis set and the axis a drag starting now would take (the
+    # paper's highlighted arc); sent only when a constraint is armed (docs/protocol.md).
+    axes: tuple[tuple[float, float, float], ...] | None = None
+    hover: tuple[float, float, float] | None = None
 
     @classmethod
     def from_orientation(cls, o: Orientation, seq: int, id: Id = None) -> OrientationMessage:
-        return cls(device=o.device, seq=seq, t=o.t_us / 1e6, q=o.q, dragging=o.dragging, arc=o.arc, axis=o.axis, id=id)
+        return cls(device=o.device, seq=seq, t=o.t_us / 1e6, q=o.q, dragging=o.dragging, arc=o.arc, axis=o.axis, id=id,
+                   axes=o.axes, hover=o.hover)
 
     def to_orientation(self) -> Orientation:
         return Orientation(
-            t_us=round(self.t * 1e6), device=self.device, q=self.q, dragging=self.dragging, arc=self.arc, axis=self.axis
+            t_us=round(self.t * 1e6), device=self.device, q=self.q, dragging=self.dragging, arc=self.arc, axis=self.axis,
+            axes=self.axes, hover=self.hover,
         )
 
     def to_json(self) -> dict[str, Any]:
@@ -398,6 +455,10 @@ class OrientationMessage:
             "arc": [list(self.arc[0]), list(self.arc[1])] if self.arc is not None else None,
             "axis": list(self.axis) if self.axis is not None else None,
         }
+        if self.axes is not None:
+            out["axes"] = [list(a) for a in self.axes]
+        if self.hover is not None:
+            out["hover"] = list(self.hover)
         if self.id is not None:
             out["id"] = self.id
         return out
@@ -418,6 +479,12 @@ class OrientationMessage:
                 raise ValueError("orientation arc must be two points")
             arc = (_point(arc[0]), _point(arc[1]))
         axis = data.get("axis")
+        axes = data.get("axes")
+        if axes is not None:
+            if not isinstance(axes, list) or not axes:
+                raise ValueError("orientation axes must be a list of points")
+            axes = tuple(_point(a) for a in axes)
+        hover = data.get("hover")
         return cls(
             device=device,
             seq=seq,
@@ -427,6 +494,8 @@ class OrientationMessage:
             arc=arc,
             axis=_point(axis) if axis is not None else None,
             id=data.get("id"),
+            axes=axes,
+            hover=_point(hover) if hover is not None else None,
         )
 
 
@@ -472,9 +541,17 @@ def encode_orientation(o: Orientation, seq: int) -> bytes:
     if not math.isfinite(total):
         # Either a value is NaN/inf (raise), or finite values overflowed the sum (go on).
         _floats((w, x, y, z, *(o.arc[0] + o.arc[1] if o.arc else ()), *(o.axis or ())))
+    # The constraint feedback is rare (a constraint armed): its keys only then, so the
+    # usual line is what it always was.
+    extra = ""
+    if o.axes is not None:
+        extra = ',"axes":[' + ",".join(f"[{_floats(a)}]" for a in o.axes) + "]"
+    if o.hover is not None:
+        extra += f',"hover":[{_floats(o.hover)}]'
     return (
         f'{{"type":"orientation","device":{_json_name(o.device)},"seq":{int(seq)},"t":{t!r},'
-        f'"q":[{w!r},{x!r},{y!r},{z!r}],"dragging":{"true" if o.dragging else "false"},"arc":{arc},"axis":{axis}}}\n'
+        f'"q":[{w!r},{x!r},{y!r},{z!r}],"dragging":{"true" if o.dragging else "false"},"arc":{arc},"axis":{axis}'
+        f'{extra}}}\n'
     ).encode("utf-8")
 
 

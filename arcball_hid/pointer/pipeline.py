@@ -217,6 +217,21 @@ class Pipeline:
         axes = probe.current_axes()
         return None if index is None or axes is None else axes[index]
 
+    def constraint_feedback(self) -> tuple[tuple[tuple[float, float, float], ...] | None,
+                                           tuple[float, float, float] | None]:
+        """(the armed axis set, the axis a drag starting now would take), view frame, for the
+        published Orientation's ``axes`` and ``hover``; (None, None) when nothing is armed.
+        During a constrained drag: the drag's set and its axis.  Changes no state."""
+        ball = self.arcball
+        if ball.dragging:
+            return (ball.current_axes() if ball.constrain else None), ball.axis
+        axis_set = self._armed_set(self._buttons)
+        if axis_set is None:
+            return None, None
+        probe = arcball.Arcball(orientation=ball.orientation)
+        self._arm(axis_set, probe)
+        return probe.current_axes(), self.hover_axis()
+
     def _begin(self, t: int, buttons: tuple[int, ...], before: Counts) -> None:
         axis_set = self._armed_set(buttons)
         self._axis_set = axis_set
@@ -401,8 +416,8 @@ class Pipeline:
         the cursor of each row; the Arcball then turns each drag session's
         cursors into orientations at once (``Arcball.drag_batch``, bit-identical
         to ``drag``), and the rows between sessions keep the orientation the
-        last session ended with.  Encoder boxes and pending loss estimates go
-        row by row through ``feed``.
+        last session ended with.  Encoder boxes, pending loss estimates and
+        devices with an armable constraint go row by row through ``feed``.
 
         With ``published`` (a list), every Orientation that ``feed`` would have
         returned row by row is appended to it, equal and in the same order: the
@@ -418,7 +433,10 @@ class Pipeline:
             return out
         valid = np.asarray(columns.get("valid", np.ones(n, dtype=bool)), dtype=bool)
         masks = columns.get("buttons")
-        if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost:
+        # A constraint that can be armed outside a drag publishes its feedback (axes, hover)
+        # from state the batch loop keeps in locals: row by row too.
+        armable = bool(self.modifiers) or self.persistent or bool(self.settings.constraint.toggle_button)
+        if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost or armable:
             masks = [0] * n if masks is None else np.asarray(masks).astype(np.uint64).tolist()
             return self._feed_rows(columns, t_us, valid, masks, out, published)
         rows = np.flatnonzero(valid)
@@ -739,9 +757,12 @@ class Pipeline:
         dragging = ball.dragging or self.encoder_clutch.dragging
         arc = ball.arc
         axis = ball.axis
+        axes, hover = self.constraint_feedback()
         last = self._last
-        if not force and q == last.q and dragging == last.dragging and arc == last.arc and axis == last.axis:
+        if (not force and q == last.q and dragging == last.dragging and arc == last.arc and axis == last.axis
+                and axes == last.axes and hover == last.hover):
             return None
-        self._last = Orientation(t_us=t, device=self.name, q=q, dragging=dragging, arc=arc, axis=axis)
+        self._last = Orientation(t_us=t, device=self.name, q=q, dragging=dragging, arc=arc, axis=axis,
+                                 axes=axes, hover=hover)
         self.counters["published"] += 1
         return self._last
