@@ -12,10 +12,12 @@ import argparse
 import asyncio
 import contextlib
 import sys
+from dataclasses import replace
 
 from arcball_hid.commands.subscribe import FORMATS, format_message
 
 NAME = "run"
+DEFAULT_WEB = "127.0.0.1:8765"
 HELP = "run the daemon: read the devices and publish their orientation on the local socket"
 
 
@@ -27,7 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--socket", metavar="PATH", default="", help="Unix socket path (overrides the config)")
     parser.add_argument("--state", metavar="FILE", default="", help="state file (overrides the config)")
     parser.add_argument("--tcp", metavar="HOST:PORT", default="", help="also listen on TCP (loopback)")
-    parser.add_argument("--show", action="store_true", help="also print the live orientation stream")
+    parser.add_argument("--web", metavar="[HOST:]PORT", default="",
+                        help="serve the viewer page and its WebSocket there (loopback unless HOST is named; "
+                        "overrides [web] listen; --show serves it on 8765 by default)")
+    parser.add_argument("--show", action="store_true", help="also print the live orientation stream "
+                        "(and serve the viewer page, see --web)")
     parser.add_argument("--show-rate", type=float, default=10.0, metavar="HZ",
                         help="messages per second per device printed by --show (default: 10)")
     parser.add_argument("--format", choices=FORMATS, default="text", help="--show output format (default: text)")
@@ -49,16 +55,26 @@ def run(args: argparse.Namespace) -> int:
         socket=args.socket,
         state_file=args.state,
         tcp=args.tcp,
+        web=args.web,
     )
     config = resolve_config(options)  # ConfigError -> exit 2 (cli.main)
+    if args.show and not config.web.listen:
+        # A newcomer's first run shows the page too: on the default port, or any free one.
+        options = replace(options, web=DEFAULT_WEB, web_fallback=True)
+        config = resolve_config(options)
     setup_logging(args.log_level or config.daemon.log_level, args.log_format)
     if args.show_rate <= 0:
         print("arcball-hid run: --show-rate must be positive", file=sys.stderr)
         return 2
 
     async def companion(daemon) -> None:  # type: ignore[no-untyped-def]
+        if daemon.web is not None:
+            print(f"arcball-hid: viewer page at {daemon.web.url}", flush=True)
         if not args.show:
-            await asyncio.sleep(args.duration)
+            if args.duration > 0:
+                await asyncio.sleep(args.duration)
+            else:
+                await asyncio.get_running_loop().create_future()  # until the daemon stops
             return
         from arcball_hid.client import AsyncClient
 
@@ -76,5 +92,5 @@ def run(args: argparse.Namespace) -> int:
         else:
             await show()
 
-    use_companion = args.show or args.duration > 0
+    use_companion = args.show or args.duration > 0 or bool(config.web.listen)
     return asyncio.run(run_daemon(config, options, companion=companion if use_companion else None))

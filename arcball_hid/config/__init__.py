@@ -17,10 +17,12 @@ from arcball_hid.config.loader import (
     Config,
     DaemonConfig,
     DeviceConfig,
+    WebConfig,
     config_from_dict,
     find_profile,
     load_config,
     load_profile,
+    parse_listen,
     profile_dirs,
     read_matches,
     read_profile_file,
@@ -39,7 +41,7 @@ from arcball_hid.pointer.settings import (
 
 __all__ = [
     "BUILTIN_PROFILE_DIR", "CONFIG_DIR", "DEFAULT_CONFIG", "DEVICE_KEYS", "LOG_LEVELS", "PROFILE_KEYS",
-    "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "config_from_dict", "find_profile", "load_config",
+    "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "WebConfig", "parse_listen", "config_from_dict", "find_profile", "load_config",
     "load_profile", "profile_dirs", "read_matches", "read_profile_file", "settings_docs",
     "AXIS_SETS", "DRAG_MODES", "ENCODER_FRAMES", "ConstraintSettings", "DragSettings", "EncoderSettings",
     "FilterSettings", "PointerSettings",

@@ -104,6 +104,59 @@ class DaemonConfig:
                 raise ValueError("tcp: host must be 127.0.0.1, ::1 or localhost unless tcp_allow_remote = true")
 
 
+# ---------------------------------------------------------------- the web endpoint
+
+LOOPBACK_HOSTS = ("127.0.0.1", "::1", "localhost")
+WEB_DEFAULT_HOST = "127.0.0.1"
+
+
+def parse_listen(text: str) -> tuple[str, int]:
+    """``"[HOST:]PORT"`` -> (host, port); the host defaults to 127.0.0.1, port 0 = any free one.
+    Raises ValueError saying what was expected."""
+    if text.isascii() and text.isdigit():
+        text = f"{WEB_DEFAULT_HOST}:{text}"
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]") or WEB_DEFAULT_HOST
+    if not sep or not (port.isascii() and port.isdigit()) or not 0 <= int(port) < 65536:
+        raise ValueError(f"expected [HOST:]PORT with a port 0..65535 (e.g. 8765 or 127.0.0.1:8765), got {text!r}")
+    return host, int(port)
+
+
+def _check_origin(origin: str) -> None:
+    scheme, sep, rest = origin.partition("://")
+    if scheme not in ("http", "https") or not sep or not rest or "/" in rest or "*" in rest:
+        raise ValueError(f"allowed_origins: expected origins like \"https://app.example\" or "
+                         f"\"http://localhost:3000\" (scheme://host[:port], no path, no wildcard), got {origin!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class WebConfig:
+    """``[web]``: the viewer page's HTTP + WebSocket endpoint (see docs/web.md)."""
+
+    listen: str = setting("", "serve the viewer page and the WebSocket on \"[host:]port\" (host defaults to "
+                          "127.0.0.1; a host other than loopback only when named; \"\" = off)")
+    allowed_origins: tuple[str, ...] = setting((), "page origins, besides the endpoint's own, that may open the "
+                                               "WebSocket (e.g. \"https://app.example\")")
+    allow_control: bool = setting(False, "let WebSocket clients send set and reset (read-only otherwise)")
+    device: str = setting("web", "name of the page's own pointer device, which drag commands move (\"\" = none)")
+
+    def __post_init__(self) -> None:
+        if self.listen:
+            try:
+                parse_listen(self.listen)
+            except ValueError as exc:
+                raise ValueError(f"listen: {exc}") from None
+        for origin in self.allowed_origins:
+            _check_origin(origin)
+        if self.device and any(c in self.device for c in ":?/="):
+            raise ValueError(f"device: expected a device name without : ? / =, got {self.device!r}")
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        """(host, port) to listen on, or None when the endpoint is off."""
+        return parse_listen(self.listen) if self.listen else None
+
+
 # ---------------------------------------------------------------- devices and the whole file
 
 
@@ -142,6 +195,7 @@ class Config:
 
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
     devices: tuple[DeviceConfig, ...] = ()
+    web: WebConfig = field(default_factory=WebConfig)
     path: str = field(default="", compare=False)
 
 
@@ -336,7 +390,7 @@ def load_profile(name: str, extra: tuple[str, ...] = ()) -> PointerSettings:
 
 # ---------------------------------------------------------------- the entry point
 
-TOP_KEYS = ("daemon", "device")
+TOP_KEYS = ("daemon", "device", "web")
 DEVICE_KEYS = ("name", "url", "profile")
 
 
@@ -368,6 +422,7 @@ def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
     if unknown:
         raise ConfigError(f"unknown key (allowed: {', '.join(TOP_KEYS)})", path=path, key=unknown[0])
     daemon = _build(DaemonConfig, data.get("daemon", {}), path, "daemon")
+    web = _build(WebConfig, data.get("web", {}), path, "web")
     tables = data.get("device", [])
     if not isinstance(tables, list):
         raise ConfigError("expected [[device]] tables", path=path, key="device")
@@ -414,7 +469,7 @@ def config_from_dict(data: Mapping[str, Any], path: str = "<config>") -> Config:
         devices.append(DeviceConfig(name=name, url=ident["url"], profile=profile, pointer=pointer,
                                     overrides=table, source_path=path, index=i,
                                     profile_dirs=daemon.profile_dirs))
-    return Config(daemon=daemon, devices=tuple(devices), path=path)
+    return Config(daemon=daemon, devices=tuple(devices), web=web, path=path)
 
 
 def settings_docs(cls: type = PointerSettings, prefix: str = "") -> list[tuple[str, str, Any, str]]:

@@ -48,7 +48,8 @@ from arcball_hid.quaternion import IDENTITY
 from arcball_hid.reports import Orientation
 from arcball_hid.service import systemd
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
-from arcball_hid.service.server import Server
+from arcball_hid.service.server import ClientSession, Server
+from arcball_hid.sources.web import WebSource
 from arcball_hid.service.state import StateFile
 
 log = logging.getLogger("arcball_hid.service.daemon")
@@ -68,6 +69,8 @@ class Options:
     socket: str = ""
     state_file: str = ""
     tcp: str = ""
+    web: str = ""  # --web [HOST:]PORT: the viewer page's endpoint (overrides [web] listen)
+    web_fallback: bool = False  # a taken web port gives way to a free one (run --show's default page)
 
 
 def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
@@ -113,7 +116,31 @@ def resolve_config(options: Options) -> Config:
             daemon = replace(daemon, tcp=options.tcp)
         except ValueError as exc:
             raise ConfigError(str(exc), path="--tcp") from None
-    return replace(config, daemon=daemon)
+    config = replace(config, daemon=daemon)
+    if options.web:
+        try:
+            config = replace(config, web=replace(config.web, listen=options.web))
+        except ValueError as exc:
+            raise ConfigError(str(exc), path="--web") from None
+    return with_web_device(config)
+
+
+def with_web_device(config: Config) -> Config:
+    """``config`` with the page's own pointer device (``[web] device``, a ``web:`` source)
+    when the web endpoint is on and no device of that name is configured."""
+    web = config.web
+    if not web.listen or not web.device:
+        return config
+    for dev in config.devices:
+        if dev.name == web.device:
+            if not dev.url.startswith("web:"):
+                raise ConfigError(f"a device named {web.device!r} exists and is not a web: device "
+                                  "(name another one in [web] device, or \"\" for none)",
+                                  path=config.path or "<config>", key="web.device")
+            return config
+    table = {"name": web.device, "url": "web:", "profile": "web"}
+    dev = config_from_dict({"device": [table]}, path="[web]").devices[0]
+    return replace(config, devices=(*config.devices, replace(dev, index=len(config.devices))))
 
 
 class Daemon:
@@ -132,6 +159,7 @@ class Daemon:
         self.devices: dict[str, DeviceRunner] = {}
         # Every publisher of the stream other than the socket server (arcball_hid.outputs).
         self.outputs: list[Output] = []
+        self.web: Any = None  # the viewer page's endpoint (outputs.web.WebEndpoint), when [web] is on  # the viewer page's endpoint, when [web] is on
         self._stop = asyncio.Event()
         self._state_task: asyncio.Task[None] | None = None
         self._state_wake = asyncio.Event()  # ends the state loop's wait early (stop)
@@ -159,6 +187,20 @@ class Daemon:
         self._publish_beside_server([o])
         return o
 
+    def drag(self, device: str | None, x: float, y: float, buttons: int) -> str:
+        """A ``drag`` command: one pointer event into a ``web:`` device (None: the first one).
+        Raises ValueError for a device that is not one (the server answers bad_request)."""
+        if device is None:
+            device = next((n for n, r in self.devices.items() if r.config.url.startswith("web:")), None)
+            if device is None:
+                raise ValueError("drag: the daemon has no web: device (turn on [web])")
+        source = self.devices[device].source
+        if not isinstance(source, WebSource):
+            raise ValueError(f"drag: device {device!r} is not a web: device; only those take drags")
+        # The I/O edge: the command's arrival is the report's time.
+        source.push(x, y, buttons, time.monotonic_ns() // 1000)
+        return device
+
     # -- the stream -----------------------------------------------------------
     def publish(self, batch: list[Orientation]) -> None:
         """A device runner's orientations of one read, in order: to the socket, the outputs, the state file."""
@@ -185,6 +227,7 @@ class Daemon:
             "state": dict(self.state.counters),
             "devices": [d.status() for d in self.devices.values()],
             "outputs": [o.status() for o in self.outputs],
+            "web": self.web.status() if self.web is not None else None,
         }
 
     # -- lifecycle --------------------------------------------------------------
@@ -205,6 +248,8 @@ class Daemon:
 
             host, port = parse_hostport(self.config.daemon.tcp)
             await self.server.listen_tcp(host, port, allow_remote=self.config.daemon.tcp_allow_remote)
+        if self.config.web.listen:
+            await self._start_web()
         for dev in self.config.devices:
             self._add_device(dev)
         for output in self.outputs:
@@ -223,6 +268,22 @@ class Daemon:
             __version__, os.getpid(), ",".join(self.server.addresses), ",".join(self.devices),
         )
         systemd.notify(f"READY=1\nSTATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+
+    async def _start_web(self) -> None:
+        """The viewer page's endpoint: its WebSocket sessions are the socket server's own
+        (``ClientSession``), read-only unless ``[web] allow_control``."""
+        # Imported here: a daemon without the page never loads websockets.
+        from arcball_hid.outputs.web import EXTRA_WEBSOCKET, WebEndpoint
+
+        web = self.config.web
+        host, port = web.address or ("127.0.0.1", 0)
+        endpoint = WebEndpoint(host, port, lambda: ClientSession(self.server), allowed_origins=web.allowed_origins,
+                               max_message_bytes=self.config.daemon.max_line_bytes,
+                               fallback_port=self.options.web_fallback)
+        await endpoint.start()
+        self.web = endpoint
+        policy = self.server.control_policy
+        self.server.control_policy = lambda t: web.allow_control if t.get_extra_info(EXTRA_WEBSOCKET) else policy(t)
 
     def _add_device(self, dev: DeviceConfig) -> None:
         q = self.state.orientations.get(dev.name, IDENTITY)
@@ -289,6 +350,8 @@ class Daemon:
                 log.exception("state loop failed")
             self._state_task = None
         self.state.flush(time.monotonic_ns())
+        if self.web is not None:
+            await self.web.close()
         await self.server.close()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
@@ -310,6 +373,8 @@ class Daemon:
             return
         if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
             log.warning("reload: [daemon] settings other than log_level take effect after a restart")
+        if new.web != self.config.web:
+            log.warning("reload: [web] settings take effect after a restart")
         logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
         old = {d.name: d for d in self.config.devices}
         fresh = {d.name: d for d in new.devices}

@@ -81,6 +81,10 @@ class Controller(Protocol):
 
     def status(self) -> dict[str, Any]: ...
 
+    def drag(self, device: str | None, x: float, y: float, buttons: int) -> str:
+        """Pointer input for a ``web:`` device (None: the first); returns its name."""
+        ...
+
 
 class ClientSession(asyncio.Protocol):
     """One connected client: the asyncio Protocol that feeds a ``wire.ServerConnection``."""
@@ -194,6 +198,10 @@ class ClientSession(asyncio.Protocol):
                 name = server.resolve_device(event.device)
                 o = server.controller.reset(name)
                 conn.send(wire.OrientationMessage.from_orientation(o, server.publish(o), id=event.id))
+            elif isinstance(event, wire.Drag):
+                name = server.resolve_device(event.device) if event.device is not None else None
+                name = server.controller.drag(name, event.x, event.y, event.button_mask)
+                conn.send(wire.Ok("drag", (name,), id=event.id))
             elif isinstance(event, wire.Status):
                 conn.send(wire.StatusMessage(server.status(), id=event.id))
             elif isinstance(event, wire.Ping):

@@ -21,6 +21,7 @@ SCHEMES: dict[str, str] = {
     "evdev": "evdev",
     "replay": "replay",
     "sim": "sim",
+    "web": "web",
 }
 
 
