@@ -296,6 +296,8 @@ class WebEndpoint:
         self._server = None
 
     def file_response(self, path: str) -> Response:
+        if path == "/favicon.ico":  # browsers ask for it; the page has none
+            return _response(204, "No Content", b"", "text/plain; charset=utf-8")
         entry = PAGE_FILES.get(path)
         if entry is None:
             self.counters["not_found"] += 1
@@ -331,5 +333,9 @@ def _response(status: int, phrase: str, body: bytes, content_type: str) -> Respo
         ("X-Content-Type-Options", "nosniff"),
         # The page is only ever shown here, never framed by another site.
         ("X-Frame-Options", "DENY"),
+        # Cross-origin isolation: the page's clock then has microsecond resolution (the
+        # latency stamps), and no other site's window can hold a reference to it.
+        ("Cross-Origin-Opener-Policy", "same-origin"),
+        ("Cross-Origin-Embedder-Policy", "require-corp"),
     ])
     return Response(status, phrase, headers, body)
