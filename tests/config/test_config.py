@@ -270,3 +270,29 @@ def test_sizes_whose_counts_per_radius_would_overflow_are_refused(tmp_path, key,
     path.write_text(f'[[device]]\nname = "ball"\nurl = "sim"\nprofile = "trackball"\n{key} = {value!r}\n')
     with pytest.raises(ConfigError, match="expected a value <="):
         load_config(path)
+
+
+def test_the_web_section_is_documented_and_spelled_out_with_its_defaults():
+    from arcball_hid.config import WebConfig
+
+    docs = (ROOT / "docs" / "config.md").read_text()
+    default = (ROOT / "configs" / "default.toml").read_text()
+    for f in dataclasses.fields(WebConfig):
+        assert f"`web.{f.name}`" in docs, f.name
+        assert f"\n{f.name} = " in default, f.name
+    assert config.load_config(None).web == WebConfig()
+
+
+@pytest.mark.parametrize("table, key, expected", [
+    ({"listen": "localhost:http"}, "web.listen", "[HOST:]PORT"),
+    ({"listen": 8765}, "web.listen", "a string"),
+    ({"allowed_origins": ["https://app.example/path"]}, "web.allowed_origins", "no path"),
+    ({"allowed_origins": ["*"]}, "web.allowed_origins", "no wildcard"),
+    ({"allow_control": "yes"}, "web.allow_control", "true or false"),
+    ({"device": "a:b"}, "web.device", "device name"),
+    ({"port": 1}, "web.port", "allowed: listen"),
+])
+def test_bad_web_keys_name_the_file_the_key_and_what_was_expected(table, key, expected):
+    with pytest.raises(ConfigError) as exc:
+        config.config_from_dict({"web": table}, "my.toml")
+    assert "my.toml" in str(exc.value) and key in str(exc.value) and expected in str(exc.value)

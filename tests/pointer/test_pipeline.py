@@ -542,3 +542,23 @@ def test_status_changes_no_state():
     d.report(buttons=(2,))
     assert pipe.status()["hover_axis"] == [0.0, 1.0, 0.0]  # the view modifier: y is nearest
     assert (pipe.arcball.axes, pipe.arcball.constrain, pipe.arcball.orientation, pipe.arcball.arc) == before
+
+
+# ---------------------------------------------------------------- the constraint feedback (axes, hover)
+
+
+def test_an_armed_constraint_publishes_its_axes_and_the_nearest_before_the_drag():
+    settings = dataclasses.replace(load_profile("tablet"), counts_per_radius=1000.0, filter=CLEAN,
+                                   constraint=ConstraintSettings(view_button=2))
+    d = Driver(Pipeline("tab", TAB, settings))
+    d.report(x=2000, y=2000)
+    assert d.pipe.orientation.axes is None and d.pipe.orientation.hover is None
+    o = d.report(x=2350, y=1450, buttons=(2,))  # cursor (0.35, 0.55) with the modifier held: armed
+    assert o is not None and o.axes == arcball.VIEW_AXES
+    picked = arcball.nearest_axis(arcball.map_to_sphere(0.35, 0.55, (0.0, 0.0), 1.0), arcball.VIEW_AXES)
+    assert o.hover == arcball.VIEW_AXES[picked] == d.pipe.hover_axis()
+    o = d.report(x=2350, y=1450, buttons=(1, 2))  # the drag begins on that axis
+    assert o.axis == o.hover == arcball.VIEW_AXES[picked] and o.axes == arcball.VIEW_AXES
+    d.report(x=2350, y=1450, buttons=())
+    o = d.report(x=2360, y=1450, buttons=())
+    assert d.pipe.orientation.axes is None and d.pipe.orientation.hover is None

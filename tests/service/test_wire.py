@@ -349,3 +349,66 @@ def test_the_serial_and_socket_protocol_versions_have_distinct_names():
 
     assert wire.SOCKET_PROTOCOL_VERSION == 1 and framing.SERIAL_PROTOCOL_VERSION == 1
     assert not hasattr(wire, "PROTOCOL_VERSION") and not hasattr(framing, "PROTOCOL_VERSION")
+
+
+# ---------------------------------------------------------------- drag and the constraint feedback
+
+
+@given(
+    st.tuples(finite, finite, finite, finite),
+    st.none() | st.lists(point, min_size=1, max_size=4).map(tuple),
+    st.none() | point,
+)
+def test_fast_encoder_matches_the_generic_one_with_axes_and_hover(q, axes, hover):
+    o = Orientation(t_us=5, device="web", q=q, axes=axes, hover=hover)
+    line = wire.encode_orientation(o, 3)
+    assert line == wire.encode(wire.OrientationMessage.from_orientation(o, 3).to_json())
+    back = wire.OrientationMessage.from_json(json.loads(line)).to_orientation()
+    assert back == o
+
+
+def test_without_a_constraint_the_orientation_line_has_no_new_keys():
+    # Old clients and the golden streams see exactly the line they always did.
+    line = wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0)), 1)
+    assert b"axes" not in line and b"hover" not in line
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_fast_encoder_refuses_nan_in_the_feedback(bad):
+    with pytest.raises(ValueError):
+        wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0), hover=(bad, 0.0, 1.0)), 1)
+    with pytest.raises(ValueError):
+        wire.encode_orientation(Orientation(t_us=0, device="d", q=(1.0, 0.0, 0.0, 0.0),
+                                            axes=((1.0, 0.0, 0.0), (0.0, bad, 0.0))), 1)
+
+
+def _server_event(line: bytes):
+    conn = wire.ServerConnection()
+    conn.receive_data(line + b"\n")
+    return conn.next_event()
+
+
+def test_drag_is_parsed_clamped_and_its_button_follows_the_phase():
+    ev = _server_event(b'{"cmd":"drag","phase":"begin","x":0.25,"y":-3,"buttons":2,"device":"web","id":1}')
+    assert ev == wire.Drag(phase="begin", x=0.25, y=-wire.DRAG_REACH, buttons=2, device="web", id=1)
+    assert ev.button_mask == 3  # button 1 held (the drag) and the modifier
+    assert _server_event(b'{"cmd":"drag","phase":"end","x":0,"y":0,"buttons":3}').button_mask == 2
+    assert _server_event(b'{"cmd":"drag","phase":"hover","x":0,"y":0}').button_mask == 0
+
+
+@pytest.mark.parametrize("line", [
+    b'{"cmd":"drag","phase":"begin","x":0}',
+    b'{"cmd":"drag","phase":"push","x":0,"y":0}',
+    b'{"cmd":"drag","phase":"move","x":"1","y":0}',
+    b'{"cmd":"drag","phase":"move","x":1e999,"y":0}',
+    b'{"cmd":"drag","phase":"move","x":0,"y":0,"buttons":256}',
+    b'{"cmd":"drag","phase":"move","x":0,"y":0,"buttons":true}',
+    b'{"cmd":"drag","phase":"move","x":0,"y":0,"device":7}',
+])
+def test_bad_drags_are_bad_requests(line):
+    ev = _server_event(line)
+    assert isinstance(ev, wire.BadRequest) and ev.error == wire.BAD_REQUEST
+
+
+def test_drag_is_not_a_control_command():
+    assert wire.Drag not in wire.CONTROL_COMMANDS
