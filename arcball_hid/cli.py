@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "run",
     "subscribe",
+    "view",
     "ctl",
     "devices",
     "record",
