@@ -41,3 +41,17 @@ def test_no_pass_only_exception_handlers_anywhere():
             if isinstance(node, ast.ExceptHandler) and all(isinstance(s, ast.Pass) for s in node.body):
                 offenders.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert len(files) > 100 and offenders == []
+
+
+def test_the_viewer_page_ships_as_package_data():
+    from arcball_hid.outputs.web import PAGE_FILES
+
+    package_data = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]
+    patterns = package_data["arcball_hid.outputs"]
+    page = ROOT / "arcball_hid" / "outputs" / "web_page"
+    names = {name for name, _ in PAGE_FILES.values()}
+    assert {p.name for p in page.iterdir()} == names  # every file served, nothing else shipped
+    assert all(any(fnmatch.fnmatch(f"web_page/{n}", pat) for pat in patterns) for n in names)
+    # The vendored three.js keeps its licence and names its release.
+    assert "MIT" in (page / "three.LICENSE").read_text()
+    assert '"170"' in (page / "three.module.min.js").read_text()  # r170, as README and docs/web.md say

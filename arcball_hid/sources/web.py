@@ -78,6 +78,8 @@ class WebSource(Source):
         self._queue: deque[RawReport] = deque(maxlen=BACKLOG)
         self._ready = asyncio.Event()
         self._last_t_us = 0
+        self._last_buttons = 0
+        self._last_data = make_report(0.0, 0.0, 0)
         self.counters["drags"] = 0
 
     def push(self, x: float, y: float, buttons: int, t_us: int) -> None:
@@ -87,16 +89,27 @@ class WebSource(Source):
         read the command), else queued for ``_read``.  Times never go backwards: two
         commands in one microsecond are a microsecond apart.
         """
+        self.counters["drags"] += 1
+        data = make_report(x, y, buttons)
+        reports = []
+        if buttons & 1 and not self._last_buttons & 1 and data[1:] != self._last_data[1:]:
+            # A press somewhere new (a finger landing, no hover before it): first the move
+            # there with the button still up, as a tablet reports its pen in range, so the
+            # drag begins where it was pressed, not where the pointer was last.
+            reports.append(self._report(bytes([self._last_buttons & 0xFF]) + data[1:], t_us))
+        reports.append(self._report(data, t_us))
+        self._last_buttons, self._last_data = buttons, data
+        if self._sink is not None:
+            self.counters["reports"] += len(reports)
+            self._sink(reports)
+        else:
+            self._queue.extend(reports)
+            self._ready.set()
+
+    def _report(self, data: bytes, t_us: int) -> RawReport:
         t_us = max(t_us, self._last_t_us + 1)
         self._last_t_us = t_us
-        self.counters["drags"] += 1
-        report = RawReport(t_us=t_us, data=make_report(x, y, buttons))
-        if self._sink is not None:
-            self.counters["reports"] += 1
-            self._sink([report])
-        else:
-            self._queue.append(report)
-            self._ready.set()
+        return RawReport(t_us=t_us, data=data)
 
     async def _connect(self) -> DeviceInfo:
         return DeviceInfo(name="arcball-hid web page pointer", report_descriptor=DESCRIPTOR, bus=0x06)

@@ -53,9 +53,28 @@ def test_pushes_go_to_the_sink_in_order_with_rising_times():
         got = []
         src.push(0.1, 0.1, 0, 50)  # before anyone takes pushes: kept
         assert src.deliver_to(got.extend)
-        src.push(0.2, 0.1, 1, 50)
+        src.push(0.1, 0.1, 1, 50)
         src.push(0.3, 0.1, 1, 40)  # a clock that stepped back still gives rising times
         assert [r.t_us for r in got] == [50, 51, 52]
         await src.close()
 
     asyncio.run(main())
+
+
+def test_a_press_somewhere_new_first_moves_there_with_the_button_up():
+    # A finger lands without hovering first: the drag must begin where it landed.
+    src = WebSource("web:")
+    got = []
+    src.deliver_to(got.extend)
+    src.push(0.6, 0.0, 0, 10)  # the pointer was last here (a hover)
+    src.push(0.0, 0.0, 1, 20)  # pressed at the centre
+    src.push(0.0, 0.5, 1, 30)
+    assert [r.data for r in got] == [make_report(0.6, 0.0, 0), make_report(0.0, 0.0, 0),
+                                     make_report(0.0, 0.0, 1), make_report(0.0, 0.5, 1)]
+    assert [r.t_us for r in got] == [10, 20, 21, 30]
+    decoder = PointerDecoder(DESCRIPTOR)
+    pipe = Pipeline("web", decoder.axes, load_profile("web"))
+    for raw in got:
+        pipe.feed(decoder.decode(raw))
+    q = pipe.orientation.q
+    assert q[1] < -0.4 and abs(q[2]) < 1e-12  # straight up from the centre: about -x only
