@@ -194,9 +194,12 @@ class Daemon:
             device = next((n for n, r in self.devices.items() if r.config.url.startswith("web:")), None)
             if device is None:
                 raise ValueError("drag: the daemon has no web: device (turn on [web])")
-        source = self.devices[device].source
-        if not isinstance(source, WebSource):
+        runner = self.devices[device]
+        if not runner.config.url.startswith("web:"):
             raise ValueError(f"drag: device {device!r} is not a web: device; only those take drags")
+        source = runner.source
+        if not isinstance(source, WebSource):
+            raise ValueError(f"drag: device {device!r} is not started yet")
         # The I/O edge: the command's arrival is the report's time.
         source.push(x, y, buttons, time.monotonic_ns() // 1000)
         return device

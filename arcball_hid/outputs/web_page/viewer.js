@@ -142,8 +142,9 @@ const view = {
 window.arcballView = view;
 
 function ring(list, item) {
+  // Trimmed in halves, not one by one: a shift per message at 1 kHz would move the whole list.
   list.push(item);
-  if (list.length > STAMPS) list.splice(0, list.length - STAMPS);
+  if (list.length >= 2 * STAMPS) list.splice(0, STAMPS);
 }
 
 const client = new ArcballClient(params.get("ws") || defaultUrl(), {
