@@ -207,3 +207,21 @@ def test_a_bad_web_section_exits_2_naming_the_file_and_key(tmp_path):
     out = subprocess.run([sys.executable, "-m", "arcball_hid", "run", "--web", "nope", "--duration", "1"],
                          capture_output=True, text=True, timeout=60, cwd=str(ROOT))
     assert out.returncode == 2 and "--web" in out.stderr
+
+
+def test_the_endpoint_stops_with_the_daemon():
+    d = start("--device", "sim?gesture=rest", "--web", "127.0.0.1:0")
+    try:
+        url = web(d)["ws"]
+        with connect(url, origin=own_origin(d), open_timeout=10) as ws:
+            recv_json(ws)
+            d.stop()
+            with pytest.raises(ConnectionClosed) as exc:
+                while True:
+                    ws.recv(timeout=10)
+            assert exc.value.rcvd is not None and exc.value.rcvd.code == 1001  # going away
+        with pytest.raises(OSError):
+            connect(url, open_timeout=5)
+    finally:
+        d.stop()
+        shutil.rmtree(d.workdir, ignore_errors=True)

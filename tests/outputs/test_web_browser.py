@@ -291,3 +291,29 @@ def test_a_touch_drag_reaches_the_daemon(daemon, browser):
         assert after.q[1] < -0.1 and abs(after.q[2]) < 1e-9  # up turns the front up: about -x
     finally:
         context.close()
+
+
+def test_the_page_reconnects_when_the_daemon_comes_back(browser):
+    workdir = short_dir()
+    first = DaemonProcess(workdir, "--device", "sim?gesture=rest", "--web", "127.0.0.1:0").start()
+    url = first.status()["web"]["url"]
+    port = url.rsplit(":", 1)[1].rstrip("/")
+    p = browser.new_page(viewport=VIEWPORT)
+    second = None
+    try:
+        p.goto(url)
+        p.wait_for_function("window.arcballView && arcballView.connected")
+        first.stop()
+        p.wait_for_function("!arcballView.connected")
+        # The same port again, a new daemon: the page's client finds it by itself (backoff).
+        second = DaemonProcess(workdir, "--device", "sim?gesture=rest", "--web", f"127.0.0.1:{port}").start()
+        p.wait_for_function("arcballView.connected && arcballView.client.hello !== null", timeout=30000)
+        with second.client() as c:
+            c.request(wire.Drag, phase="hover", x=0.1, y=0.1, device="web")
+        assert p.evaluate("arcballView.devices") == ["sim", "web"]
+    finally:
+        p.close()
+        first.stop()
+        if second is not None:
+            second.stop()
+        shutil.rmtree(workdir, ignore_errors=True)
