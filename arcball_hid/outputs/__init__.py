@@ -6,6 +6,10 @@ here, one module per scheme, each a thin adapter over ``base.Output``:
 registered for the scheme and builds its ``OUTPUT`` class (it connects when
 the daemon starts it).  Each module documents its grammar in its header and
 in ``GRAMMAR``.
+
+``web.py`` is not one of them: the viewer page's endpoint is a listener whose
+WebSocket connections are the socket server's own sessions (the daemon hands
+it their factory), so it needs no mailbox of its own and no URL scheme.
 """
 
 from __future__ import annotations
