@@ -229,14 +229,16 @@ class WebConnection(asyncio.Protocol):
     def flush(self) -> None:
         """Write what the protocol object has for the wire; an EOF marker closes our side."""
         tcp = self.tcp
-        for data in self.proto.data_to_send():
-            if tcp is None or tcp.is_closing():
-                return
-            if data:
-                tcp.write(data)
-            else:
-                tcp.close()  # SEND_EOF: the response is complete, or the closing handshake is
-                return
+        chunks = self.proto.data_to_send()
+        if tcp is None or tcp.is_closing() or not chunks:
+            return
+        # One write for all the frames (a read's batch of lines is one write, as on the socket).
+        eof = b"" in chunks  # SEND_EOF: the response is complete, or the closing handshake is
+        data = b"".join(chunks)
+        if data:
+            tcp.write(data)
+        if eof:
+            tcp.close()
 
 
 class WebEndpoint:

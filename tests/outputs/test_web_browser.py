@@ -264,20 +264,18 @@ def test_a_page_from_another_origin_is_refused(daemon, browser, tmp_path):
     assert daemon.status()["web"]["counters"]["refused"] == refused_before + 1
 
 
-def test_a_touch_drag_reaches_the_daemon(daemon, browser):
-    context = browser.new_context(viewport=VIEWPORT, has_touch=True)
-    p = context.new_page()
+def test_a_touch_drag_reaches_the_daemon(daemon, page):
+    cdp = page.context.new_cdp_session(page)
+    cdp.send("Emulation.setTouchEmulationEnabled", {"enabled": True, "maxTouchPoints": 1})
     try:
-        p.goto(daemon.status()["web"]["url"] + "?device=web")  # not drawing the simulator meanwhile
-        p.wait_for_function("window.arcballView && arcballView.webDevice && arcballView.client.connected")
         with daemon.client() as c:
             c.reset("web")
             before = c.get("web")
-        g = p.evaluate("arcballView.geometry")
-        cdp = context.new_cdp_session(p)
+        g = page.evaluate("arcballView.geometry")
         x0, y0 = g["cx"], g["cy"]
+        # A finger lands at the centre (no hover before it, unlike a mouse) and moves up half a radius.
         cdp.send("Input.dispatchTouchEvent", {"type": "touchStart", "touchPoints": [{"x": x0, "y": y0}]})
-        for k in range(1, 9):  # a finger moving up by half a radius
+        for k in range(1, 9):
             cdp.send("Input.dispatchTouchEvent", {"type": "touchMove",
                                                   "touchPoints": [{"x": x0, "y": y0 - k * 0.5 * g["r"] / 8}]})
         cdp.send("Input.dispatchTouchEvent", {"type": "touchEnd", "touchPoints": []})
@@ -288,9 +286,10 @@ def test_a_touch_drag_reaches_the_daemon(daemon, browser):
             return o if o.seq > before.seq and not o.dragging else None
 
         after = poll(turned, what="the touch drag in the daemon")
-        assert after.q[1] < -0.1 and abs(after.q[2]) < 1e-9  # up turns the front up: about -x
+        assert after.q[1] < -0.1 and abs(after.q[2]) < 1e-9  # up turns the front up: about -x only
     finally:
-        context.close()
+        cdp.send("Emulation.setTouchEmulationEnabled", {"enabled": False})
+        cdp.detach()
 
 
 def test_the_page_reconnects_when_the_daemon_comes_back(browser):
