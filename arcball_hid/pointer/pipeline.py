@@ -232,6 +232,21 @@ class Pipeline:
         self._arm(axis_set, probe)
         return probe.current_axes(), self.hover_axis()
 
+    def _may_arm(self, masks: Any) -> bool:
+        """Could a constraint be armed outside a drag during rows with these button ``masks``
+        (bit n-1 = button n; None = no buttons)?  The persistent toggle on, or a modifier or
+        the toggle button held now or in a row."""
+        if self.persistent:
+            return True
+        toggle = self.settings.constraint.toggle_button
+        buttons = [b for _, b in self.modifiers] + ([toggle] if toggle else [])
+        if not buttons:
+            return False
+        if any(b in self._buttons for b in buttons):
+            return True
+        bits = sum(1 << (b - 1) for b in buttons)
+        return masks is not None and bool((np.asarray(masks).astype(np.uint64) & np.uint64(bits)).any())
+
     def _begin(self, t: int, buttons: tuple[int, ...], before: Counts) -> None:
         axis_set = self._armed_set(buttons)
         self._axis_set = axis_set
@@ -417,7 +432,8 @@ class Pipeline:
         cursors into orientations at once (``Arcball.drag_batch``, bit-identical
         to ``drag``), and the rows between sessions keep the orientation the
         last session ended with.  Encoder boxes, pending loss estimates and
-        devices with an armable constraint go row by row through ``feed``.
+        (with ``published``) rows where a constraint may be armed outside a drag
+        go row by row through ``feed``.
 
         With ``published`` (a list), every Orientation that ``feed`` would have
         returned row by row is appended to it, equal and in the same order: the
@@ -433,10 +449,10 @@ class Pipeline:
             return out
         valid = np.asarray(columns.get("valid", np.ones(n, dtype=bool)), dtype=bool)
         masks = columns.get("buttons")
-        # A constraint that can be armed outside a drag publishes its feedback (axes, hover)
-        # from state the batch loop keeps in locals: row by row too.
-        armable = bool(self.modifiers) or self.persistent or bool(self.settings.constraint.toggle_button)
-        if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost or armable:
+        # A constraint armed outside a drag publishes its feedback (axes, hover) from state the
+        # batch loop keeps in locals: such rows go row by row too (rare: a modifier held).
+        armed = published is not None and self._may_arm(masks)
+        if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost or armed:
             masks = [0] * n if masks is None else np.asarray(masks).astype(np.uint64).tolist()
             return self._feed_rows(columns, t_us, valid, masks, out, published)
         rows = np.flatnonzero(valid)

@@ -239,3 +239,26 @@ def test_soak_feed_batch_equals_feed_long_scripts(seed):
         for a in range(0, len(t), 150):  # reads of a backlog's size
             rows.feed_batch({k: v[a:a + 150] for k, v in cols.items()}, t[a:a + 150], published=got_pub)
         assert got_pub == expected_pub
+
+
+def test_the_constraint_feedback_sends_only_armed_rows_row_by_row(monkeypatch):
+    """A trackball profile has modifier and toggle buttons; a backlog without them pressed
+    keeps the shared loop (only rows where a constraint may be armed need feed's state)."""
+    axes, settings = CASES["trackball"]
+    cols, t = script(axes, 2000, 3)
+    cols["buttons"][:] = 0
+    calls = []
+    rows = Pipeline._feed_rows
+    monkeypatch.setattr(Pipeline, "_feed_rows", lambda self, *a, **k: calls.append(1) or rows(self, *a, **k))
+    batch, scalar = Pipeline("d", axes, settings), Pipeline("d", axes, settings)
+    got: list = []
+    expected: list = []
+    batch.feed_batch(cols, t, published=got)
+    one_by_one(scalar, cols, t, expected)
+    assert calls == [] and got == expected
+    cols["buttons"][700:900] = 2  # the body-axes modifier held for a while: row by row, same result
+    batch, scalar = Pipeline("d", axes, settings), Pipeline("d", axes, settings)
+    got, expected = [], []
+    batch.feed_batch(cols, t, published=got)
+    one_by_one(scalar, cols, t, expected)
+    assert calls == [1] and got == expected and any(o.hover is not None for o in got)
