@@ -3,8 +3,8 @@
 Quaternions are ``(w, x, y, z)`` tuples (``w`` = cos(angle/2)), points and
 vectors 3-tuples, in the view frame: x right, y up, z toward the viewer.  The
 socket protocol, the state file, the client and ``subscribe`` need only this,
-so they import it instead of ``arcball`` (which pulls in numpy: about 50 ms of
-a client's start-up).  ``arcball`` re-exports every name.
+so they import it instead of ``arcball``, which pulls in numpy and with it a
+large part of a client's start-up time.  ``arcball`` re-exports every name.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ Point = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+_SQRT_EPS = math.sqrt(2.220446049250313e-16)
 
 # Squared lengths in this range are computed without over- or underflow.
 _N2_MIN, _N2_MAX = 1e-280, 1e280
@@ -118,6 +119,8 @@ def euler_xyz(q: Sequence[float]) -> tuple[float, float, float]:
     """Static-axes x, y, z angles in radians (R = Rz(az)·Ry(ay)·Rx(ax))."""
     m = quat_to_matrix(q)
     cy = math.hypot(m[0][0], m[1][0])
-    if cy > 1e-9:
+    # Near gimbal lock the general branch's atan2s lose eps/cy and the lock branch drops
+    # terms of size cy: switching at sqrt(eps) bounds both errors by ~1.5e-8.
+    if cy > _SQRT_EPS:
         return (math.atan2(m[2][1], m[2][2]), math.atan2(-m[2][0], cy), math.atan2(m[1][0], m[0][0]))
     return (math.atan2(-m[1][2], m[1][1]), math.atan2(-m[2][0], cy), 0.0)  # gimbal lock: put it all in x

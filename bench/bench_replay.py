@@ -17,8 +17,8 @@ the same run:
   (the pipeline and the JSON in replay's chunks; the share of
   ``Arcball.drag_batch`` inside ``feed_batch``).
 
-Prints reports/s and the ratio to each peer.  Goal (issue 4): > 500,000
-reports/s end to end.
+Prints reports/s and the ratio to each peer.  Goal: > 500,000 reports/s
+end to end.
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ sys.path.insert(0, str(ROOT))
 from bench._timing import best_of  # noqa: E402
 
 from arcball_hid.arcball import Arcball  # noqa: E402
-from arcball_hid.commands.replay import CHUNK, device_settings, q_lines, replay  # noqa: E402
+from arcball_hid.commands.jsonlines import q_lines  # noqa: E402
+from arcball_hid.commands.replay import CHUNK, device_settings, replay  # noqa: E402
 from arcball_hid.config import load_config  # noqa: E402
 from arcball_hid.hidspec.decode import PointerDecoder  # noqa: E402
 from arcball_hid.hidspec.recording import Recording, RecordingWriter  # noqa: E402

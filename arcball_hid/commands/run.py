@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--web", metavar="[HOST:]PORT", default="",
                         help="serve the viewer page and its WebSocket there (loopback unless HOST is named; "
                         "overrides [web] listen; --show serves it on 8765 by default)")
+    parser.add_argument("--output", action="append", default=[], metavar="URL",
+                        help="also publish to this output (mqtt://, mqtts://, osc://, opentrack://; repeatable; "
+                        "added to the config's [[output]] tables; see docs/outputs.md)")
     parser.add_argument("--show", action="store_true", help="also print the live orientation stream "
                         "(and serve the viewer page, see --web)")
     parser.add_argument("--show-rate", type=float, default=10.0, metavar="HZ",
@@ -43,9 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stderr log format (default: logfmt key=value)")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default=None,
                         help="overrides the config's daemon.log_level")
+    parser.add_argument("--event-loop", choices=("auto", "asyncio", "uvloop"), default=None,
+                        help="overrides the config's daemon.event_loop (auto: uvloop when installed)")
 
 
 def run(args: argparse.Namespace) -> int:
+    from arcball_hid.service import loop
     from arcball_hid.service.daemon import Options, resolve_config, run_daemon
     from arcball_hid.service.logs import setup_logging
 
@@ -56,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         state_file=args.state,
         tcp=args.tcp,
         web=args.web,
+        outputs=tuple(args.output),
     )
     config = resolve_config(options)  # ConfigError -> exit 2 (cli.main)
     if args.show and not config.web.listen:
@@ -93,4 +100,5 @@ def run(args: argparse.Namespace) -> int:
             await show()
 
     use_companion = args.show or args.duration > 0 or bool(config.web.listen)
-    return asyncio.run(run_daemon(config, options, companion=companion if use_companion else None))
+    return loop.run(run_daemon(config, options, companion=companion if use_companion else None),
+                    args.event_loop or config.daemon.event_loop)

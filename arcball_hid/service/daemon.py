@@ -18,7 +18,9 @@ Rules:
 * Bad input never stops the daemon: a report the decoder cannot use is
   counted there; a device whose descriptor has nothing usable is reported in
   ``status`` (state "unusable") and its reports are ignored; an exception in
-  one device's task is logged and the device restarted after a pause.
+  a stage while it handles a read is logged and that read skipped (counted in
+  the device's ``errors``), one anywhere else in a device's task is logged and
+  the device restarted after a pause.
 * Signals: SIGTERM/SIGINT stop cleanly (state flushed, socket removed,
   ``STOPPING=1``); SIGHUP reloads the config file: devices added, removed or
   changed are started, stopped or restarted (keeping their orientation);
@@ -41,12 +43,15 @@ from typing import Any
 
 from arcball_hid import __version__
 from arcball_hid.config import Config, DeviceConfig, config_from_dict, load_config
+from arcball_hid.config.loader import check_output_url
 from arcball_hid.errors import ArcballHidError, ConfigError
-from arcball_hid.outputs.base import Output
+from arcball_hid.outputs import open_output
+from arcball_hid.outputs.base import Link, Output
 from arcball_hid.paths import default_config_path, default_socket_path, default_state_path
 from arcball_hid.quaternion import IDENTITY
 from arcball_hid.reports import Orientation
 from arcball_hid.service import systemd
+from arcball_hid.service.loop import loop_name
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
 from arcball_hid.service.server import ClientSession, Server
 from arcball_hid.sources.web import WebSource
@@ -71,6 +76,7 @@ class Options:
     tcp: str = ""
     web: str = ""  # --web [HOST:]PORT: the viewer page's endpoint (overrides [web] listen)
     web_fallback: bool = False  # a taken web port gives way to a free one (run --show's default page)
+    outputs: tuple[str, ...] = ()  # --output URLs: added to the config's [[output]] tables
 
 
 def device_specs_to_config(specs: Sequence[str], base: Config) -> Config:
@@ -116,7 +122,8 @@ def resolve_config(options: Options) -> Config:
             daemon = replace(daemon, tcp=options.tcp)
         except ValueError as exc:
             raise ConfigError(str(exc), path="--tcp") from None
-    config = replace(config, daemon=daemon)
+    extra = tuple(check_output_url(url, "", "--output", "") for url in options.outputs)
+    config = replace(config, daemon=daemon, outputs=config.outputs + extra)
     if options.web:
         try:
             config = replace(config, web=replace(config.web, listen=options.web))
@@ -162,12 +169,14 @@ class Daemon:
         self.web: Any = None  # the viewer page's endpoint (outputs.web.WebEndpoint), when [web] is on  # the viewer page's endpoint, when [web] is on
         self._stop = asyncio.Event()
         self._state_task: asyncio.Task[None] | None = None
-        self._state_wake = asyncio.Event()  # ends the state loop's wait early (stop)
+        self._state_wake = asyncio.Event()  # a change to write, or stop(): the state loop looks again
         self._state_stopping = False
         self._reload_task: asyncio.Task[None] | None = None
         self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
         self._stopping = False  # stop() began: no reload starts any more
         self._started = False
+        for oc in config.outputs:  # checked at load time: building them again cannot fail
+            self.add_output(open_output(oc.url, name=oc.name))
 
     # -- server.Controller ------------------------------------------------------
     def device_names(self) -> list[str]:
@@ -204,6 +213,14 @@ class Daemon:
         source.push(x, y, buttons, time.monotonic_ns() // 1000)
         return device
 
+    def _control(self, device: str, q: tuple[float, float, float, float] | None) -> Orientation:
+        """A set (``q``) or reset (None) that came in through an output: to everyone, like a socket's."""
+        runner = self.devices[device]  # KeyError: unknown device (the output counts it)
+        o = runner.reset() if q is None else runner.set_orientation(q)
+        self.server.publish(o)
+        self._publish_beside_server([o])
+        return o
+
     # -- the stream -----------------------------------------------------------
     def publish(self, batch: list[Orientation]) -> None:
         """A device runner's orientations of one read, in order: to the socket, the outputs, the state file."""
@@ -214,10 +231,14 @@ class Daemon:
         for output in self.outputs:
             output.offer(batch)
         last = batch[-1]
-        self.state.update(last.device, last.q)
+        state = self.state
+        state.update(last.device, last.q)
+        if state.dirty and not self._state_wake.is_set():
+            self._state_wake.set()
 
     def add_output(self, output: Output) -> None:
         """Publish to ``output`` too (started now if the daemon runs, else by ``start``)."""
+        output.attach(Link(seq=lambda device: self.server.seq.get(device, 0), control=self._control))
         self.outputs.append(output)
         if self._started:
             output.start()
@@ -225,6 +246,7 @@ class Daemon:
     def status(self) -> dict[str, Any]:
         return {
             "pid": os.getpid(),
+            "event_loop": loop_name(asyncio.get_running_loop()),
             "config": self.config.path,
             "state_file": str(self.state.path),
             "state": dict(self.state.counters),
@@ -267,8 +289,9 @@ class Daemon:
         gc.collect()
         gc.freeze()
         log.info(
-            "started version=%s pid=%d socket=%s devices=%s",
-            __version__, os.getpid(), ",".join(self.server.addresses), ",".join(self.devices),
+            "started version=%s pid=%d loop=%s socket=%s devices=%s",
+            __version__, os.getpid(), loop_name(asyncio.get_running_loop()), ",".join(self.server.addresses),
+            ",".join(self.devices),
         )
         systemd.notify(f"READY=1\nSTATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
@@ -378,6 +401,8 @@ class Daemon:
             log.warning("reload: [daemon] settings other than log_level take effect after a restart")
         if new.web != self.config.web:
             log.warning("reload: [web] settings take effect after a restart")
+        if new.outputs != self.config.outputs:
+            log.warning("reload: [[output]] changes take effect after a restart")
         logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
         old = {d.name: d for d in self.config.devices}
         fresh = {d.name: d for d in new.devices}
@@ -385,37 +410,41 @@ class Daemon:
             if name not in fresh or fresh[name] != old.get(name):
                 runner = self.devices.pop(name)
                 self.state.update(name, runner.orientation.q)
+                self._state_wake.set()
                 await runner.stop()
         for name, dev in fresh.items():
             if name not in self.devices:
                 self._add_device(dev)
-        self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
+        self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level),
+                              outputs=self.config.outputs)
         log.info("reloaded devices=%s", ",".join(self.devices))
         systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
     async def _state_loop(self) -> None:
-        """Write the state file every interval while it changed, until ``stop()`` sets the flag.
+        """Write the state file at most every interval while it changes, until ``stop()``.
 
-        Never cancelled: ``stop()`` wakes it and awaits it, so a write in flight
-        finishes before the final flush.
+        Sleeps until there is something to write (``_state_wake`` is set by a change and
+        by ``stop``), so an idle daemon does not wake for it.  Never cancelled: ``stop()``
+        wakes it and awaits it, so a write in flight finishes before the final flush.
         """
         loop = asyncio.get_running_loop()
-        interval = self.state.interval_ns / 1e9
+        state, wake = self.state, self._state_wake
         while not self._state_stopping:
-            timer = loop.call_later(interval, self._state_wake.set)
-            try:
-                await self._state_wake.wait()
-            finally:
-                timer.cancel()
-            self._state_wake.clear()
-            if self._state_stopping:
-                return
             now = time.monotonic_ns()
-            if self.state.due(now):
-                data = self.state.snapshot()
-                # fsync may take milliseconds: never on the loop the devices run on.
-                await asyncio.to_thread(self.state.write, data)
-                self.state.written(now)
+            if not state.dirty or not state.due(now):
+                delay = state.ns_until_due(now) if state.dirty else None
+                timer = loop.call_later(delay / 1e9, wake.set) if delay is not None else None
+                try:
+                    await wake.wait()
+                finally:
+                    if timer is not None:
+                        timer.cancel()
+                wake.clear()
+                continue
+            data = state.snapshot()
+            # fsync may take milliseconds: never on the loop the devices run on.
+            await asyncio.to_thread(state.write, data)
+            state.written(now)
 
 
 async def run_daemon(

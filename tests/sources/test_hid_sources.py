@@ -17,13 +17,12 @@ import shutil
 import socket
 import time
 
-import evdev
 import hid
 import pytest
 from devices import DATA, load_hex
 from devices.fakes import (
-    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInputDevice, FakeInterface, FakeUsbDevice, HidWorld,
-    hid_class_descriptor, install_usb,
+    AbsInfo, FakeEndpoint, FakeEvdevNode, FakeHid, FakeInterface, FakeUsbDevice, HidWorld, hid_class_descriptor,
+    install_evdev, install_usb,
 )
 
 from arcball_hid.errors import SourceError
@@ -45,12 +44,24 @@ def fast_reconnect(monkeypatch):
     monkeypatch.setattr(Source, "RECONNECT_DELAY_S", 0.01)
 
 
+def one_by_one(event) -> list:
+    """events() yields one list per read: its reports one by one, for tests about their content."""
+    return event if isinstance(event, list) else [event]
+
+
 async def run_script(source, script):
-    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop."""
+    """Drive source.events(); ``script(event, seen)`` may act (unplug...) and returns True to stop.
+    ``seen`` holds the reports one by one (``reads`` the lists events() yielded)."""
     seen = []
+    reads = []
     async for event in source.events():
-        seen.append(event)
-        if script(event, seen) or len(seen) > 500:
+        if isinstance(event, list):
+            reads.append(event)
+        stop = False
+        for item in one_by_one(event):
+            seen.append(item)
+            stop = stop or script(item, seen)
+        if stop or len(seen) > 500:
             break
     await source.close()
     return seen
@@ -173,22 +184,26 @@ def test_hidraw_reads_the_node_itself_without_polling_and_reconnects(monkeypatch
         loop = asyncio.get_running_loop()
         source = open_source("hidraw:/dev/hidraw7")
         seen, idle = [], {}
-        async for event in source.events():
-            seen.append(event)
-            connects = sum(isinstance(e, Connected) for e in seen)
-            got = [e for e in seen if isinstance(e, RawReport)]
-            if isinstance(event, Connected) and connects == 1:
-                for r in reports:
-                    nodes.send("/dev/hidraw7", r)
-            elif isinstance(event, RawReport) and len(got) == len(reports):
-                # Everything read: now idle for 0.3 s, then unplug.
-                idle["start"] = len(drains)
-                loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
-            elif isinstance(event, Disconnected):
-                nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
-            elif isinstance(event, Connected) and connects == 2:
-                nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
-            elif isinstance(event, RawReport) and connects == 2:
+        done = False
+        async for batch in source.events():
+            for event in one_by_one(batch):
+                seen.append(event)
+                connects = sum(isinstance(e, Connected) for e in seen)
+                got = [e for e in seen if isinstance(e, RawReport)]
+                if isinstance(event, Connected) and connects == 1:
+                    for r in reports:
+                        nodes.send("/dev/hidraw7", r)
+                elif isinstance(event, RawReport) and len(got) == len(reports):
+                    # Everything read: now idle for 0.3 s, then unplug.
+                    idle["start"] = len(drains)
+                    loop.call_later(0.3, lambda: (idle.__setitem__("end", len(drains)), nodes.unplug("/dev/hidraw7")))
+                elif isinstance(event, Disconnected):
+                    nodes.add("/dev/hidraw7", MS)  # plugged back (its sysfs entry never went here)
+                elif isinstance(event, Connected) and connects == 2:
+                    nodes.send("/dev/hidraw7", b"\x11\x00\x07\x08\x00\x00")
+                elif isinstance(event, RawReport) and connects == 2:
+                    done = True
+            if done:
                 break
         await source.close()
         return seen, idle
@@ -415,12 +430,6 @@ def evdev_mouse() -> FakeEvdevNode:
     return FakeEvdevNode("/dev/input/event5", "Kensington SlimBlade Trackball", caps)
 
 
-def install_evdev(monkeypatch, nodes):
-    FakeInputDevice.nodes = {n.path: n for n in nodes}
-    monkeypatch.setattr(evdev, "InputDevice", FakeInputDevice)
-    monkeypatch.setattr(evdev, "list_devices", lambda: sorted(FakeInputDevice.nodes))
-
-
 def test_evdev_source_grabs_synthesizes_hid_and_packs_frames(monkeypatch):
     node = evdev_mouse()
     node.keys_down = {0x111}  # right button already held when we connect
@@ -511,3 +520,83 @@ def test_usb_without_a_libusb_backend_says_what_to_install(monkeypatch):
     source = open_source("usb:047d:1002")
     with pytest.raises(SourceError, match="libusb-1.0"):
         asyncio.run(source._connect())
+
+
+def test_evdev_frames_carry_the_kernels_event_time_on_the_monotonic_clock(monkeypatch):
+    """Three frames made 4 ms apart but read together (one read, as after a busy loop):
+    each report carries its SYN_REPORT's sec/usec, so the filters see the 4 ms steps,
+    not the microseconds between packing them; on connect the node's clock was set to
+    CLOCK_MONOTONIC (linux/input.h: EVIOCSCLOCKID = _IOW('E', 0xa0, int)), as libinput does."""
+    import struct
+
+    node = evdev_mouse()
+    base = 5_123_456_789  # microseconds on the monotonic clock: 5123.456789 s
+    node.push_frames((base, [(2, 0, 1)]), (base + 4000, [(2, 0, 2)]), (base + 8000, [(2, 0, 3)]))
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    reads = []
+
+    async def body():
+        async for event in source.events():
+            if isinstance(event, list):
+                reads.append(event)
+                break
+        await source.close()
+
+    asyncio.run(asyncio.wait_for(body(), 10))
+    ev_ioc_w, ev_ioc_size, clock_monotonic = 1, 4, 1  # _IOC_WRITE, sizeof(int), CLOCK_MONOTONIC
+    request = ev_ioc_w << 30 | ev_ioc_size << 16 | ord("E") << 8 | 0xA0
+    assert node.ioctls == [(request, struct.pack("i", clock_monotonic))]
+    assert len(reads) == 1 and [r.t_us for r in reads[0]] == [base, base + 4000, base + 8000]
+    assert source.counters["read_stamped"] == 0
+
+
+def test_evdev_without_the_clock_ioctl_stamps_at_the_read_and_says_so(monkeypatch):
+    """A kernel that refuses EVIOCSCLOCKID stamps events with CLOCK_REALTIME, a time base
+    no other source uses: the source stamps such frames with the host's monotonic clock
+    at the read instead, and counts that in ``read_stamped``."""
+    node = evdev_mouse()
+    node.clock_ioctl = False
+    node.push_frames((1_700_000_000_000_000, [(2, 0, 1)]))  # a wall-clock stamp: not used
+    install_evdev(monkeypatch, [node])
+    source = open_source("evdev:/dev/input/event5")
+    lo = time.monotonic_ns() // 1000
+    seen = asyncio.run(run_script(source, lambda e, s: isinstance(e, RawReport)))
+    hi = time.monotonic_ns() // 1000
+    assert lo <= seen[-1].t_us <= hi
+    assert source.counters["read_stamped"] == 1
+
+
+def test_usb_reports_queued_past_the_bound_drop_the_oldest_and_are_counted(monkeypatch):
+    """A consumer that stops reading (the loop blocked here on purpose) cannot grow the
+    reader thread's queue without bound: past MAX_QUEUE the oldest reports go, counted."""
+    from arcball_hid.sources import usb as usb_module
+
+    monkeypatch.setattr(usb_module, "MAX_QUEUE", 3)
+    dev = usb_trackball()
+    install_usb(monkeypatch, [dev])
+    packets = [bytes([0, i, 0, 0, 0]) for i in range(1, 6)]
+
+    async def body():
+        source = open_source("usb:047d:1002")
+        async for event in source.events():
+            if isinstance(event, Connected):
+                break
+        task = asyncio.ensure_future(source._read())  # starts the reader thread
+        await asyncio.sleep(0)
+        started = dev.reads
+        dev.queue.extend(packets)
+        deadline = time.monotonic() + 10
+        while dev.reads < started + len(packets) + 1:  # block the loop until all 5 are taken
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        unread = source.has_unread()  # taken by the thread, not yet handed over: ticks wait
+        got = await asyncio.wait_for(task, 10)
+        assert unread and not source.has_unread()
+        counters = dict(source.counters)
+        await source.close()
+        return got, counters
+
+    got, counters = asyncio.run(asyncio.wait_for(body(), 20))
+    assert [r.data for r in got] == packets[2:]
+    assert counters["dropped"] == 2
