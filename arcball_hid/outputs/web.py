@@ -149,8 +149,8 @@ class WebConnection(asyncio.Protocol):
 
     # -- asyncio.Protocol ---------------------------------------------------------
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        assert isinstance(transport, asyncio.Transport)
-        self.tcp = transport
+        # No isinstance check: uvloop's TCP transport is not an asyncio.Transport subclass.
+        self.tcp = transport  # type: ignore[assignment]
         self.endpoint.connections.add(self)
 
     def data_received(self, data: bytes) -> None:
