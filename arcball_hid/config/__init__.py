@@ -20,10 +20,12 @@ from arcball_hid.config.loader import (
     DeviceConfig,
     OutputConfig,
     SpnavConfig,
+    WebConfig,
     config_from_dict,
     find_profile,
     load_config,
     load_profile,
+    parse_listen,
     profile_dirs,
     read_matches,
     read_profile_file,
@@ -42,7 +44,8 @@ from arcball_hid.pointer.settings import (
 
 __all__ = [
     "BUILTIN_PROFILE_DIR", "CONFIG_DIR", "DEFAULT_CONFIG", "DEVICE_KEYS", "LOG_LEVELS", "OUTPUT_KEYS", "OutputConfig", "PROFILE_KEYS",
-    "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "SpnavConfig", "config_from_dict", "find_profile", "load_config",
+    "TOP_KEYS", "Config", "DaemonConfig", "DeviceConfig", "WebConfig", "SpnavConfig", "parse_listen", "config_from_dict", "find_profile",
+    "load_config",
     "load_profile", "profile_dirs", "read_matches", "read_profile_file", "settings_docs",
     "AXIS_SETS", "DRAG_MODES", "ENCODER_FRAMES", "ConstraintSettings", "DragSettings", "EncoderSettings",
     "FilterSettings", "PointerSettings",

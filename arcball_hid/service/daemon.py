@@ -53,7 +53,8 @@ from arcball_hid.reports import Controls, Orientation
 from arcball_hid.service import systemd
 from arcball_hid.service.loop import loop_name
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
-from arcball_hid.service.server import Limits, Server
+from arcball_hid.service.server import ClientSession, Limits, Server
+from arcball_hid.sources.web import WebSource
 from arcball_hid.service.state import StateFile
 
 log = logging.getLogger("arcball_hid.service.daemon")
@@ -73,6 +74,8 @@ class Options:
     socket: str = ""
     state_file: str = ""
     tcp: str = ""
+    web: str = ""  # --web [HOST:]PORT: the viewer page's endpoint (overrides [web] listen)
+    web_fallback: bool = False  # a taken web port gives way to a free one (run --show's default page)
     outputs: tuple[str, ...] = ()  # --output URLs: added to the config's [[output]] tables
     spnav: bool = False  # --spnav: serve the spacenavd-compatible socket ([spnav] enabled)
 
@@ -123,7 +126,31 @@ def resolve_config(options: Options) -> Config:
     extra = tuple(check_output_url(url, "", "--output", "") for url in options.outputs)
     if options.spnav:
         config = replace(config, spnav=replace(config.spnav, enabled=True))
-    return replace(config, daemon=daemon, outputs=config.outputs + extra)
+    config = replace(config, daemon=daemon, outputs=config.outputs + extra)
+    if options.web:
+        try:
+            config = replace(config, web=replace(config.web, listen=options.web))
+        except ValueError as exc:
+            raise ConfigError(str(exc), path="--web") from None
+    return with_web_device(config)
+
+
+def with_web_device(config: Config) -> Config:
+    """``config`` with the page's own pointer device (``[web] device``, a ``web:`` source)
+    when the web endpoint is on and no device of that name is configured."""
+    web = config.web
+    if not web.listen or not web.device:
+        return config
+    for dev in config.devices:
+        if dev.name == web.device:
+            if not dev.url.startswith("web:"):
+                raise ConfigError(f"a device named {web.device!r} exists and is not a web: device "
+                                  "(name another one in [web] device, or \"\" for none)",
+                                  path=config.path or "<config>", key="web.device")
+            return config
+    table = {"name": web.device, "url": "web:", "profile": "web"}
+    dev = config_from_dict({"device": [table]}, path="[web]").devices[0]
+    return replace(config, devices=(*config.devices, replace(dev, index=len(config.devices))))
 
 
 class Daemon:
@@ -147,6 +174,7 @@ class Daemon:
         self.devices: dict[str, DeviceRunner] = {}
         # Every publisher of the stream other than the socket server (arcball_hid.outputs).
         self.outputs: list[Output] = []
+        self.web: Any = None  # the viewer page's endpoint (outputs.web.WebEndpoint), when [web] is on  # the viewer page's endpoint, when [web] is on
         self._stop = asyncio.Event()
         self._state_task: asyncio.Task[None] | None = None
         self._state_wake = asyncio.Event()  # a change to write, or stop(): the state loop looks again
@@ -175,6 +203,23 @@ class Daemon:
         o = self.devices[device].reset()
         self._publish_beside_server([o])
         return o
+
+    def drag(self, device: str | None, x: float, y: float, buttons: int) -> str:
+        """A ``drag`` command: one pointer event into a ``web:`` device (None: the first one).
+        Raises ValueError for a device that is not one (the server answers bad_request)."""
+        if device is None:
+            device = next((n for n, r in self.devices.items() if r.config.url.startswith("web:")), None)
+            if device is None:
+                raise ValueError("drag: the daemon has no web: device (turn on [web])")
+        runner = self.devices[device]
+        if not runner.config.url.startswith("web:"):
+            raise ValueError(f"drag: device {device!r} is not a web: device; only those take drags")
+        source = runner.source
+        if not isinstance(source, WebSource):
+            raise ValueError(f"drag: device {device!r} is not started yet")
+        # The I/O edge: the command's arrival is the report's time.
+        source.push(x, y, buttons, time.monotonic_ns() // 1000)
+        return device
 
     def _control(self, device: str, q: tuple[float, float, float, float] | None) -> Orientation:
         """A set (``q``) or reset (None) that came in through an output: to everyone, like a socket's."""
@@ -220,6 +265,7 @@ class Daemon:
             "state": dict(self.state.counters),
             "devices": [d.status() for d in self.devices.values()],
             "outputs": [o.status() for o in self.outputs],
+            "web": self.web.status() if self.web is not None else None,
         }
 
     # -- lifecycle --------------------------------------------------------------
@@ -241,6 +287,8 @@ class Daemon:
 
             host, port = parse_hostport(d.tcp)
             await self.server.listen_tcp(host, port, allow_remote=d.tcp_allow_remote, control=d.tcp_control)
+        if self.config.web.listen:
+            await self._start_web()
         for dev in self.config.devices:
             self._add_device(dev)
         if self.config.spnav.enabled:
@@ -291,6 +339,23 @@ class Daemon:
         body["buttons"] = int(getattr(runner.decoder, "buttons", 0) or 0)
         body["q"], body["t_us"] = list(runner.orientation.q), runner.orientation.t_us
         return body
+
+    async def _start_web(self) -> None:
+        """The viewer page's endpoint: its WebSocket sessions are the socket server's own
+        (``ClientSession``), read-only unless ``[web] allow_control``."""
+        # Imported here: a daemon without the page never loads websockets.
+        from arcball_hid.outputs.web import WebEndpoint
+
+        web = self.config.web
+        host, port = web.address or ("127.0.0.1", 0)
+        # Its own endpoint of the server: its own client limit, and control only as [web] allows.
+        sessions = self.server.endpoint("web", lambda _transport: web.allow_control)
+        endpoint = WebEndpoint(host, port, lambda: ClientSession(self.server, sessions),
+                               allowed_origins=web.allowed_origins,
+                               max_message_bytes=self.config.daemon.max_line_bytes,
+                               fallback_port=self.options.web_fallback)
+        await endpoint.start()
+        self.web = endpoint
 
     def _add_device(self, dev: DeviceConfig) -> None:
         q = self.state.orientations.get(dev.name, IDENTITY)
@@ -357,6 +422,8 @@ class Daemon:
                 log.exception("state loop failed")
             self._state_task = None
         self.state.flush(time.monotonic_ns())
+        if self.web is not None:
+            await self.web.close()
         await self.server.close()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
@@ -378,6 +445,8 @@ class Daemon:
             return
         if replace(new.daemon, log_level=self.config.daemon.log_level) != self.config.daemon:
             log.warning("reload: [daemon] settings other than log_level take effect after a restart")
+        if new.web != self.config.web:
+            log.warning("reload: [web] settings take effect after a restart")
         if new.outputs != self.config.outputs:
             log.warning("reload: [[output]] changes take effect after a restart")
         logging.getLogger("arcball_hid").setLevel(new.daemon.log_level.upper())
