@@ -21,6 +21,15 @@ Rules of this module (as h11's ``_state.py`` states its own):
   frames with its own wrapping 32-bit sequence counter.
 * The strict helpers ``cobs_decode`` and ``parse_frame`` raise
   ``arcball_hid.errors.FrameError``; the Decoder catches that and counts it.
+* A Decoder reads one direction (``direction``): the host's reads device-to-host
+  types (< 0x80), the device's host-to-device types (>= 0x80).  A frame of the
+  other direction (a tty echoing the host's own request back) is ``unsupported``
+  and touches no sequence state: its number is the other side's counter.
+* Sequence numbers (docs/serial-protocol.md 1.6): a HELLO restarts tracking
+  (``SequenceTracker.observe_hello``); a CRC-valid version-1 frame of this
+  direction that is not understood (unknown type, malformed HELLO) still takes
+  its number, since the device numbered it; a frame of another version touches
+  nothing.
 
 Counters (``Decoder.counters``, plain ints, cumulative):
 
@@ -33,7 +42,8 @@ Counters (``Decoder.counters``, plain ints, cumulative):
     duplicated     frames whose sequence number was already seen (dropped)
     reordered      frames that arrived after a higher sequence number (delivered)
     resyncs        sequence jumped back beyond the reorder window (tracking restarted)
-    unsupported    CRC-valid frames of another protocol version or unknown type
+    unsupported    CRC-valid frames of another protocol version, an unknown type,
+                   a type of the other direction, or a malformed HELLO
     oversize       chunks longer than ``max_frame`` (also counted in corrupt)
     hellos         Hello frames delivered (also counted in frames_ok)
     bytes          every byte received
@@ -294,6 +304,22 @@ class SequenceTracker:
         self._mask = 0
         self.lost = self.duplicated = self.reordered = self.resyncs = 0
 
+    def observe_hello(self, seq: int) -> tuple[str, int]:
+        """A HELLO: the device may have restarted its counter (docs/serial-protocol.md 1.5.5).
+
+        A HELLO at most ``window`` ahead of the highest number continues the
+        numbering (the device answered a GET_DESCRIPTOR mid-stream) and is observed
+        like any frame, so the gap before it is still lost and earlier frames
+        arriving after it are still late.  Any other number, behind or far ahead,
+        restarts tracking at the HELLO: ("restart", 0), nothing lost, no resync.
+        """
+        if self.highest is not None:
+            ahead = (seq - self.highest) % SEQ_MOD
+            if 0 < ahead <= self.window:
+                return self.observe(seq)
+        self.highest, self._mask = seq, 1
+        return "restart", 0
+
     def observe(self, seq: int) -> tuple[str, int]:
         """Returns (kind, newly_lost) with kind in "new", "late", "duplicate", "resync"."""
         if self.highest is None:
@@ -356,16 +382,23 @@ class Decoder:
     counted oversize and dropped up to the next delimiter); ``reorder_window``
     is how far back a late frame is still recognised; ``track_sequence=False``
     turns sequence checking off (the device side of a link, which sees only the
-    host's occasional requests).
+    host's occasional requests); ``direction`` is which frames this side reads:
+    ``"device_to_host"`` (the host, default) or ``"host_to_device"`` (a device).
     """
 
     def __init__(self, *, max_frame: int = DEFAULT_MAX_FRAME,
-                 reorder_window: int = DEFAULT_REORDER_WINDOW, track_sequence: bool = True) -> None:
+                 reorder_window: int = DEFAULT_REORDER_WINDOW, track_sequence: bool = True,
+                 direction: str = "device_to_host") -> None:
         if max_frame < MIN_FRAME + 2:
             raise ValueError(f"max_frame {max_frame} is below the smallest frame")
+        if direction not in ("device_to_host", "host_to_device"):
+            raise ValueError(f"direction {direction!r}: expected 'device_to_host' or 'host_to_device'")
         self.max_frame = max_frame
+        self._from_host = direction == "host_to_device"
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES, 0)
         self._tracker = SequenceTracker(reorder_window) if track_sequence else None
+        # Sequence counts of the trackers reset() replaced: the counters stay cumulative.
+        self._base = dict.fromkeys(("lost", "reordered", "resyncs", "duplicated"), 0)
         self._time = TimeUnwrapper()
         self._buf = bytearray()
         self._discarding = False
@@ -421,6 +454,9 @@ class Decoder:
         self._buf.clear()
         self._discarding = False
         if self._tracker is not None:
+            self._sync_sequence_counters()
+            for name in self._base:
+                self._base[name] = self.counters[name]
             self._tracker = SequenceTracker(self._tracker.window)
         self._time = TimeUnwrapper()
 
@@ -435,23 +471,34 @@ class Decoder:
         try:
             payload = cobs_decode(chunk)
             frame_type, seq, t_raw, body = _check_frame(payload)
-            # Input reports are the hot path (up to 8000/s): no intermediate event object.
-            frame = None if frame_type == FrameType.INPUT_REPORT else parse_frame(payload)
-        except UnsupportedFrame as exc:
-            c["unsupported"] += 1
-            c["bytes_skipped"] += len(chunk) + 1
-            self._events.append(BadFrame(str(exc), len(chunk)))
+        except UnsupportedFrame as exc:  # another version: its header is not ours to read
+            self._unsupported(str(exc), len(chunk))
             return
         except FrameError as exc:
             self._reject(str(exc), len(chunk))
             return
+        if (frame_type >= 0x80) != self._from_host:
+            # The other direction's frame (an echo of our own): the other side's counter.
+            self._unsupported(f"frame type 0x{frame_type:02x} goes the other way", len(chunk))
+            return
+        try:
+            # Input reports are the hot path (up to 8000/s): no intermediate event object.
+            frame = None if frame_type == FrameType.INPUT_REPORT else parse_frame(payload)
+        except UnsupportedFrame as exc:
+            # The device numbered it: it takes its number (not lost), but is not delivered.
+            if self._tracker is not None:
+                self._tracker.observe(seq)
+                self._sync_sequence_counters()
+            self._unsupported(str(exc), len(chunk))
+            return
         lost_now, late = 0, False
         if self._tracker is not None:
-            kind, lost_now = self._tracker.observe(seq)
-            t = self._tracker
-            c["lost"], c["reordered"], c["resyncs"] = t.lost, t.reordered, t.resyncs
+            if isinstance(frame, Hello):
+                kind, lost_now = self._tracker.observe_hello(seq)
+            else:
+                kind, lost_now = self._tracker.observe(seq)
+            self._sync_sequence_counters()
             if kind == "duplicate":
-                c["duplicated"] = t.duplicated
                 return
             late = kind == "late"
         t_us = self._time.unwrap(t_raw)
@@ -464,3 +511,14 @@ class Decoder:
                                       frame.vendor_id, frame.product_id, frame.protocol))
         else:
             self._events.append(DescriptorRequest(seq, t_us))
+
+    def _unsupported(self, reason: str, size: int) -> None:
+        self.counters["unsupported"] += 1
+        self.counters["bytes_skipped"] += size + 1
+        self._events.append(BadFrame(reason, size))
+
+    def _sync_sequence_counters(self) -> None:
+        t, c, base = self._tracker, self.counters, self._base
+        assert t is not None
+        c["lost"], c["reordered"] = base["lost"] + t.lost, base["reordered"] + t.reordered
+        c["resyncs"], c["duplicated"] = base["resyncs"] + t.resyncs, base["duplicated"] + t.duplicated

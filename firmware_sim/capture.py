@@ -37,7 +37,7 @@ class CaptureReplay:
         self.chunk = chunk
         self.injected = {"hello_requests": 0}
         self.loop = False
-        self._host = Decoder(track_sequence=False)
+        self._host = Decoder(track_sequence=False, direction="host_to_device")
 
     def receive_data(self, data: bytes) -> None:
         self._host.receive_data(data)

@@ -196,7 +196,7 @@ class Firmware:
     def receive_data(self, data: bytes) -> None:
         """Bytes the host wrote.  A GET_DESCRIPTOR makes the next action start with a HELLO."""
         if self._host is None:
-            self._host = Decoder(track_sequence=False)
+            self._host = Decoder(track_sequence=False, direction="host_to_device")
         self._host.receive_data(data)
         for event in self._host.events_received():
             if isinstance(event, DescriptorRequest):

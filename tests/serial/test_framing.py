@@ -78,7 +78,9 @@ def test_doc_vector_encodes_to_its_wire_bytes(vector):
 def test_doc_vector_decodes_to_its_fields(vector):
     wire = bytes.fromhex(vector["wire"])
     assert cobs_decode(wire[:-1]) == bytes.fromhex(vector["frame"])
-    decoder = Decoder()
+    # The host's request is read by a device's decoder: each side reads only its direction.
+    direction = "host_to_device" if vector["type"] == "GET_DESCRIPTOR" else "device_to_host"
+    decoder = Decoder(direction=direction)
     decoder.receive_data(wire)
     (event,) = decoder.events_received()
     assert (event.seq, event.t_us) == (int(vector["seq"]), int(vector["t_us"]))
