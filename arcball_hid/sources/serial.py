@@ -31,9 +31,12 @@ call ``deliver_to`` again after the next ``Connected``.  ``sink`` runs inside
 an event-loop callback: it must not block, and what it raises goes to the
 loop's exception handler (the daemon's sink catches everything itself).
 
-Counters (cumulative over reconnects): the framing counters (frames_ok,
-corrupt, lost, duplicated, reordered, bytes_skipped, resyncs, unsupported,
-oversize, hellos, bytes) plus the base ones.
+Counters (cumulative over reconnects; every one is defined in section 1.7 of
+docs/serial-protocol.md): the framing counters (frames_ok, corrupt, lost,
+duplicated, reordered, bytes_skipped, resyncs, unsupported, oversize, hellos,
+bytes), ``dropped_queue`` (reports discarded, oldest first, while more than
+``MAX_QUEUE`` waited for a consumer) and the base ones (connects,
+disconnects, reports).
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ class SerialSource(Source):
     SCHEME = "serial"
     GRAMMAR = "serial:PATH[?baud=N&hello_timeout=S&max_frame=N]"
     OPTIONS = {"baud": _baud, "hello_timeout": _positive_float, "max_frame": int}
+    MAX_QUEUE: int = MAX_QUEUE  # per instance before the first connect, as RECONNECT_DELAY_S
 
     def __init__(self, url: str) -> None:
         super().__init__(url)
@@ -89,7 +93,7 @@ class SerialSource(Source):
         self._port: serial.Serial | None = None
         self._decoder: Decoder | None = None
         self._encoder = Encoder()
-        self._queue: deque[RawReport] = deque(maxlen=MAX_QUEUE)
+        self._queue: deque[RawReport] = deque()
         self._wakeup: asyncio.Event | None = None
         self._gone: str | None = None
         self._hello: Hello | None = None
@@ -105,7 +109,7 @@ class SerialSource(Source):
             raise SourceError(f"{self.path}: {exc}") from None
         self._port = port
         self._decoder = Decoder(max_frame=self.max_frame)
-        self._queue.clear()
+        self._queue = deque(maxlen=self.MAX_QUEUE)
         self._wakeup = asyncio.Event()
         self._gone, self._hello, self._sink = None, None, None
         self._fd = port.fileno()  # pyserial opened it O_NONBLOCK: os.read never waits
@@ -238,7 +242,7 @@ class SerialSource(Source):
                 counters["reports"] += len(reports)
                 sink(reports)
             else:
-                overflow = len(self._queue) + len(reports) - MAX_QUEUE
+                overflow = len(self._queue) + len(reports) - self.MAX_QUEUE
                 if overflow > 0:  # a consumer that stopped reading: the deque keeps the newest
                     counters["dropped_queue"] += overflow
                 self._queue.extend(reports)
