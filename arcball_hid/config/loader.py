@@ -270,6 +270,8 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"cannot read ({exc.strerror})", path=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML ({exc})", path=str(path)) from None
+    except UnicodeDecodeError as exc:  # tomllib decodes first and lets this through
+        raise ConfigError(f"not valid UTF-8 (byte {exc.start}), as TOML must be", path=str(path)) from None
 
 
 def _layer_pointer(base: PointerSettings, table: Mapping[str, Any], path: str, where: str) -> PointerSettings:
