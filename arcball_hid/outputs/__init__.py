@@ -22,7 +22,10 @@ SCHEMES: dict[str, str] = {}
 
 def open_output(url: str, *, name: str = "") -> Output:
     """Build (not yet start) the output for ``url``.  Raises OutputError naming the known schemes."""
-    scheme = urlsplit(url).scheme.lower()
+    try:
+        scheme = urlsplit(url).scheme.lower()
+    except ValueError as exc:  # a bad bracketed host: "[]", "[::1", "[8:1]"
+        raise OutputError(f"{url!r}: malformed URL ({exc})") from None
     module_name = SCHEMES.get(scheme)
     if module_name is None:
         known = ", ".join(f"{s}://" for s in SCHEMES) or "none yet"

@@ -92,7 +92,10 @@ class Output(abc.ABC):
 
     @classmethod
     def _split(cls, url: str) -> SplitResult:
-        parts = urlsplit(url)
+        try:
+            parts = urlsplit(url)
+        except ValueError as exc:  # a bad bracketed host: "[]", "[::1", "[8:1]"
+            raise OutputError(f"{url!r}: malformed URL ({exc}; expected {cls.GRAMMAR})") from None
         if parts.scheme.lower() != cls.SCHEME:
             raise OutputError(f"{url!r}: not a {cls.SCHEME}:// URL (expected {cls.GRAMMAR})")
         try:
