@@ -1,0 +1,605 @@
+"""Seeded, bounded fuzzing of every parser that takes outside input.
+
+    .venv/bin/python bench/fuzz.py                         # every target, 1000000 inputs each, seed 1
+    .venv/bin/python bench/fuzz.py framing --inputs 20000 --seed 7
+    .venv/bin/python bench/fuzz.py --list
+    .venv/bin/python bench/fuzz.py descriptor --reproduce FILE   # run one saved input
+    .venv/bin/python bench/fuzz.py --write-seeds           # rebuild tests/data/corpus/*/seed-*
+
+Each target is a function taking ``bytes``.  Input ``i`` of a run is made by
+``random.Random(f"{seed}:{target}:{i}")`` from the target's corpus (files
+under ``tests/data/corpus/<dir>/``, kept in the repository) by one to four
+mutations (bit flips, interesting bytes, insertions, deletions, repeats,
+splices with another corpus entry, dictionary tokens), or from nothing at all;
+so ``--seed S --only I`` rebuilds input I alone, and a failure is saved with
+the command that reproduces it.
+
+A run fails (exit 1) on
+
+* an exception the target does not document (``Target.allowed``), or one of
+  those with an empty message (an error is due, so it must say something);
+* a broken invariant the target asserts (AssertionError);
+* an input that takes longer than ``--time-limit`` (SIGALRM interrupts a hang);
+* memory: every ``--mem-every`` inputs one is run under tracemalloc and its
+  peak must stay under ``--peak-mib``; the process RSS after warm-up (the first
+  10 %) must not grow by more than ``--rss-growth-mib``.
+
+Rules: a target never touches the network or the disk outside a private temp
+directory, and only documented exceptions escape it.  Adding one (the spnav
+and WebSocket endpoints, for instance) is a decorated function here, plus a
+corpus directory::
+
+    @target("spnav", allowed=(), corpus="spnav")
+    def fuzz_spnav(data: bytes) -> None:
+        conn = SpnavConnection(); conn.receive_data(data); conn.events_received()
+
+tests/test_fuzz.py runs every registered target for a bounded slice in the
+default tier; new targets are picked up there by themselves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import random
+import resource
+import signal
+import sys
+import tempfile
+import time
+import tracemalloc
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from arcball_hid import client, framing, wire  # noqa: E402
+from arcball_hid.config import load_config  # noqa: E402
+from arcball_hid.errors import ConfigError, DescriptorError, OutputError, RecordingError, SourceError  # noqa: E402
+from arcball_hid.hidspec.decode import PointerDecoder, buttons_from_mask  # noqa: E402
+from arcball_hid.hidspec.descriptor import ReportDescriptor  # noqa: E402
+from arcball_hid.hidspec.recording import Recording  # noqa: E402
+from arcball_hid.outputs import open_output  # noqa: E402
+from arcball_hid.outputs.base import Output  # noqa: E402
+from arcball_hid.reports import RawReport  # noqa: E402
+from arcball_hid.sources import open_source  # noqa: E402
+from arcball_hid.sources.base import split_url  # noqa: E402
+
+CORPUS = ROOT / "tests" / "data" / "corpus"
+FAILURES = ROOT / "bench" / "fuzz-failures"
+MAX_INPUT = 65536
+
+
+class Hang(Exception):
+    """Raised by the SIGALRM handler: the input ran past the time limit."""
+
+
+@dataclass
+class Target:
+    name: str
+    run: Callable[[bytes], None]
+    allowed: tuple[type[BaseException], ...]
+    corpus: str
+    dictionary: tuple[bytes, ...] = ()
+    seeds: Callable[[], dict[str, bytes]] | None = None
+    ci_inputs: int = 500  # the default tier's slice (tests/test_fuzz.py): about a second here
+
+
+TARGETS: dict[str, Target] = {}
+
+
+def target(name: str, *, allowed: tuple[type[BaseException], ...] = (), corpus: str | None = None,
+           dictionary: tuple[bytes, ...] = (), seeds: Callable[[], dict[str, bytes]] | None = None,
+           ci_inputs: int = 500):
+    """Register ``fn(data: bytes)`` as fuzz target ``name`` (see the module docstring)."""
+    def register(fn: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        TARGETS[name] = Target(name, fn, allowed, corpus or name, dictionary, seeds, ci_inputs)
+        return fn
+    return register
+
+
+# ---------------------------------------------------------------------------
+# Targets
+# ---------------------------------------------------------------------------
+
+
+def _framing_seeds() -> dict[str, bytes]:
+    from firmware_sim import Encoders, Faults, Firmware, Tablet, Trackball, gestures
+
+    out = {}
+    for i, (model, faults) in enumerate([(Trackball(), Faults()), (Trackball(wheel=True, report_id=3), Faults(seed=3, corrupt=0.1, garbage=0.1)),
+                                         (Encoders(3), Faults(seed=4, drop=0.1, reorder=0.1)), (Tablet(), Faults(seed=5, truncate=0.1, duplicate=0.1))]):
+        fw = Firmware(model, gestures.make("random_walk", 500, seed=i, duration_s=0.03), faults, first_seq=(1 << 32) - 8)
+        out[f"stream-{i}"] = fw.stream()[:700]
+    enc = framing.Encoder()
+    out["request-echo"] = enc.descriptor_request(0) + framing.encode_frame(0x7E, 1, 0, b"x")
+    return out
+
+
+@target("framing", corpus="framing", dictionary=(b"\x00", b"\x01\x02", b"\x01\x01", b"\xff", b"\x81"), seeds=_framing_seeds,
+        ci_inputs=300)
+def fuzz_framing(data: bytes) -> None:
+    """The host's serial decoder: never raises; counts every byte; delivers only CRC-valid frames."""
+    decoder = framing.Decoder(max_frame=1024)
+    cut = data[0] % (len(data) + 1) if data else 0
+    decoder.receive_data(data[:cut])
+    decoder.receive_data(data[cut:])
+    c = decoder.counters
+    assert c["bytes"] == len(data)
+    assert c["oversize"] <= c["corrupt"] and c["hellos"] <= c["frames_ok"]
+    delivered = sum(1 for e in decoder.events_received() if not isinstance(e, framing.BadFrame))
+    assert delivered == c["frames_ok"]
+    device_side = framing.Decoder(track_sequence=False, direction="host_to_device")
+    device_side.receive_data(data)
+    device_side.events_received()
+
+
+def _descriptor_seeds() -> dict[str, bytes]:
+    out = {}
+    for path in sorted((ROOT / "tests" / "data" / "hid" / "descriptors").glob("*.hex")):
+        lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+        out[path.stem] = bytes.fromhex(" ".join(lines))
+    return out
+
+
+_DESCRIPTOR_TOKENS = (b"\x05\x01", b"\x09\x02", b"\xa1\x01", b"\xc0", b"\x81\x02", b"\x81\x06", b"\x75\x08", b"\x95\x03",
+                      b"\x85\x01", b"\x15\x81", b"\x25\x7f", b"\xa4", b"\xb4", b"\x09\x30", b"\x09\x31", b"\x09\x38",
+                      b"\x05\x09", b"\x19\x01", b"\x29\x03", b"\xfe\x02\x00", b"\xa9\x01", b"\xa9\x00", b"\x26\xff\x7f")
+
+
+@target("descriptor", allowed=(DescriptorError,), dictionary=_DESCRIPTOR_TOKENS, seeds=_descriptor_seeds, ci_inputs=150)
+def fuzz_descriptor(data: bytes) -> None:
+    """Report descriptor parser, then the pointer decoder built from it, then reports made from the input."""
+    desc = ReportDescriptor.from_bytes(data)
+    if data[-1] % 8 == 0:  # the round trip on one input in eight: it doubles the cost
+        assert ReportDescriptor.from_bytes(desc.to_bytes()).to_bytes() == desc.to_bytes()
+    decoder = PointerDecoder(data)
+    reports = [data[i:i + 9] for i in range(0, min(len(data), 90), 9)]
+    one = [decoder.decode(RawReport(i, r)) for i, r in enumerate(reports)]
+    assert len(one) == len(reports)
+
+
+_REAL_DESCRIPTORS: list[bytes] = []
+_REPORT_DECODERS: dict[int, tuple[PointerDecoder, PointerDecoder]] = {}
+
+
+def _report_seeds() -> dict[str, bytes]:
+    return {f"{name}": bytes([i]) + bytes(range(i, i + 16)) for i, name in enumerate(_descriptor_seeds())}
+
+
+@target("report", seeds=_report_seeds, ci_inputs=300)
+def fuzz_report(data: bytes) -> None:
+    """Report decoder on real descriptors: byte 0 picks one, the rest are reports; the per-report
+    and batch decoders must agree (differential), and neither may raise."""
+    if not _REAL_DESCRIPTORS:
+        _REAL_DESCRIPTORS.extend(_descriptor_seeds().values())
+    if not data:
+        return
+    # One pair of decoders per descriptor for the whole run, advanced in lockstep: compiling one
+    # costs milliseconds, and the held state (absolute axes, buttons) then carries across inputs.
+    which = data[0] % len(_REAL_DESCRIPTORS)
+    if which not in _REPORT_DECODERS:
+        desc = _REAL_DESCRIPTORS[which]
+        _REPORT_DECODERS[which] = (PointerDecoder(desc), PointerDecoder(desc))
+    one, many = _REPORT_DECODERS[which]
+    body = data[1:]
+    size = 1 + (data[0] >> 4)
+    reports = [body[i:i + size] for i in range(0, len(body), size)][:64]
+    rows = [one.decode_bytes(r, i) for i, r in enumerate(reports)]
+    cols = many.decode_batch(reports)
+    assert one.counters == many.counters
+    for i, row in enumerate(rows):
+        assert bool(cols["valid"][i]) == (row is not None)
+        if row is None:
+            continue
+        assert buttons_from_mask(cols["buttons"][i]) == row.buttons
+        for name in one.axes:
+            value = row.dials[int(name[4:])] if name.startswith("dial") else getattr(row, name)
+            assert cols[name][i] == value, name
+
+
+def _recording_seeds() -> dict[str, bytes]:
+    out = {}
+    for path in sorted((ROOT / "tests" / "data" / "hid" / "recordings").glob("*.hid")):
+        out[path.stem] = path.read_bytes()[:1200]
+    return out
+
+
+@target("recording", allowed=(RecordingError,), dictionary=(b"\nR: ", b"\nN: ", b"\nI: ", b"\nD: ", b"\nE: ",
+                                                            b"\nB: ", b"# ", b"0003 046d c52b", b" 00", b" ff"),
+        seeds=_recording_seeds)
+def fuzz_recording(data: bytes) -> None:
+    """The hid-recorder (.hid) reader; what it accepts writes back and reads again to the same reports."""
+    rec = Recording.from_bytes(data)
+    again = Recording.from_text(rec.to_text())
+    assert [r.data for r in again.packed.reports()] == [r.data for r in rec.packed.reports()]
+
+
+# /dev/shm when there is one: a million config files need not reach a disk.
+_CONFIG_DIR = Path(tempfile.mkdtemp(prefix="arcball-fuzz-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None))
+
+
+def _config_seeds() -> dict[str, bytes]:
+    out = {"default": (ROOT / "configs" / "default.toml").read_bytes()}
+    for p in sorted((ROOT / "configs" / "profiles").glob("*.toml")):
+        out[f"profile-{p.stem}"] = p.read_bytes()
+    out["devices"] = (b'[daemon]\nstate_interval_ms = 100\ncontrol = "owner"\n[[device]]\nname = "ball"\n'
+                      b'url = "serial:/dev/ttyACM0?baud=115200"\nprofile = "trackball"\ncpi = 1200\n'
+                      b'[device.constraint]\nbody_button = 2\ndetent_deg = 15\n')
+    return out
+
+
+@target("config", allowed=(ConfigError,), dictionary=(b"[[device]]\n", b"[daemon]\n", b'url = "sim"\n', b" = ", b'"',
+                                                       b"1e999", b"nan", b"-0", b"true", b"[device.constraint]\n",
+                                                       b'profile = "', b"\n"), seeds=_config_seeds, ci_inputs=200)
+def fuzz_config(data: bytes) -> None:
+    """``load_config`` on a real file (a private temp directory): ConfigError or a Config, nothing else."""
+    path = _CONFIG_DIR / "fuzz.toml"
+    path.write_bytes(data)
+    config = load_config(path)
+    assert config.path == str(path)
+
+
+def _url_seeds() -> dict[str, bytes]:
+    urls = ["serial:/dev/ttyACM0?baud=115200&hello_timeout=5", "hid:046d:c52b", "hidraw:/dev/hidraw3", "usb:047d:2041",
+            "evdev:/dev/input/event5", "replay:/tmp/x.hid?speed=2", "sim?device=encoders&encoders=3&gesture=circle",
+            "sim", "serial:///dev/ttyUSB1", "hid:046d:c52b?serial=abc&interface=1"]
+    return {f"url-{i}": u.encode() for i, u in enumerate(urls)}
+
+
+@target("device_url", allowed=(SourceError,), dictionary=(b"?", b"&", b"=", b":", b"//", b"%00", b"%", b"serial:", b"sim?",
+                                                           b"hid:", b"baud=", b"rate=", b"gesture="), seeds=_url_seeds)
+def fuzz_device_url(data: bytes) -> None:
+    """``split_url`` and ``open_source`` (builds the backend, opens nothing)."""
+    url = data.decode("utf-8", errors="surrogateescape")
+    try:
+        scheme, _path, options = split_url(url)
+    except SourceError:
+        return
+    assert scheme == scheme.lower() and isinstance(options, dict)
+    open_source(url)
+
+
+class _FuzzOutput(Output):
+    """An output scheme for the fuzzer only: exercises ``Output``'s URL parsing (no I/O is ever started)."""
+
+    SCHEME = "fuzz"
+    GRAMMAR = "fuzz://HOST:PORT[/PATH][?device=NAME&rate=HZ&n=INT]"
+    OPTIONS = {"n": int}
+
+    async def _open(self) -> None:
+        raise OutputError("the fuzz output never connects")
+
+    async def _send(self, orientations) -> None:
+        raise OutputError("the fuzz output never sends")
+
+    async def _close(self) -> None:
+        return None
+
+
+@target("output_url", allowed=(OutputError,), dictionary=(b"fuzz://", b"osc://", b"127.0.0.1", b":9000", b"[::1]",
+                                                           b"?rate=", b"&device=", b"n=", b"%", b"#", b"@"),
+        seeds=lambda: {f"url-{i}": u.encode() for i, u in enumerate([
+            "fuzz://127.0.0.1:9000/arcball?rate=60&device=ball", "osc://127.0.0.1:9000/arcball",
+            "fuzz://[::1]:1?n=3", "mqtt://localhost:1883/topic?rate=30"])})
+def fuzz_output_url(data: bytes) -> None:
+    """``open_output`` and ``outputs.base.Output``'s URL, port and option parsing."""
+    url = data.decode("utf-8", errors="surrogateescape")
+    try:
+        open_output(url)
+    except OutputError:
+        pass  # most schemes are not registered (yet): then the base parser below is the target
+    _FuzzOutput(url)
+
+
+def _wire_seeds() -> dict[str, bytes]:
+    lines = [b'{"cmd":"subscribe","rate":60,"id":1}\n{"cmd":"get","device":"sim"}\n',
+             b'{"cmd":"set","q":[1,0,0,0],"id":"x"}\n{"cmd":"reset"}\n{"cmd":"status"}\n{"cmd":"ping","id":5}\n',
+             b'{"cmd":"set","q":[1e999,0,0,0]}\n{"cmd":"set","q":[0,0,0,0]}\n[1,2]\n"x"\n{"cmd":"nope"}\n',
+             b'{"type":"hello","protocol":1,"server":"arcball-hid","version":"0.1.0","devices":["sim"]}\n',
+             b'{"type":"orientation","device":"sim","seq":1234,"t":12.345678,"q":[0.995,0.0998,0.0,0.0]}\n',
+             b'{"type":"ok","cmd":"subscribe","devices":["left","right"],"id":1}\n'
+             b'{"type":"error","error":"bad_request","message":"set: q must not be zero","id":7}\n',
+             b'{"type":"status","id":3,"protocol":1,"version":"0.1.0","uptime":2.2,"clients":1,"subscribers":0}\n']
+    return {f"seed-{i}": line for i, line in enumerate(lines)}
+
+
+_WIRE_TOKENS = (b"\n", b'{"cmd":"', b'{"type":"', b'"id":', b'"q":[', b"]", b"}", b"1e999", b"NaN", b"-0", b'"\\ud800"',
+                b"[" * 50, b"9" * 400, b'"device":', b"null", b"true", b"\xff")
+
+
+@target("wire_server", corpus="wire", dictionary=_WIRE_TOKENS, seeds=_wire_seeds)
+def fuzz_wire_server(data: bytes) -> None:
+    """``wire.ServerConnection``: never raises; one event per non-blank line; every reply encodes to JSON."""
+    conn = wire.ServerConnection(max_line_bytes=4096)
+    cut = data[0] % (len(data) + 1) if data else 0
+    conn.receive_data(data[:cut])
+    conn.receive_data(data[cut:])
+    for event in conn.events_received():
+        if isinstance(event, wire.BadRequest):
+            conn.send(event.to_error())
+        elif isinstance(event, wire.LineTooLong):
+            assert conn.closed
+        else:
+            conn.send(wire.Ok(type(event).__name__.lower(), id=getattr(event, "id", None)))
+    for line in conn.data_to_send().splitlines():
+        assert isinstance(json.loads(line), dict)
+
+
+@target("wire_client", corpus="wire", allowed=(ConnectionError,), dictionary=_WIRE_TOKENS, seeds=_wire_seeds)
+def fuzz_wire_client(data: bytes) -> None:
+    """What client.py runs on every read: ``ClientConnection`` and the reply sorting of its shared core.
+    ConnectionError is documented there for a line over the limit."""
+    core = client._Core(4096)
+    cut = data[0] % (len(data) + 1) if data else 0
+    core.conn.receive_data(data[:cut])
+    core.take_reply(1)
+    core.conn.receive_data(data[cut:])
+    reply = core.take_reply(3)
+    if reply is not None:
+        try:
+            core.check(reply)
+        except client.RequestFailed as exc:
+            assert str(exc)
+
+
+# ---------------------------------------------------------------------------
+# The engine
+# ---------------------------------------------------------------------------
+
+INTERESTING = (0x00, 0x01, 0x7F, 0x80, 0xFE, 0xFF, 0x20, 0x0A, 0x22, 0x5B, 0x7B)
+
+
+def load_corpus(t: Target) -> list[bytes]:
+    d = CORPUS / t.corpus
+    files = sorted(p for p in d.glob("*") if p.is_file()) if d.is_dir() else []
+    corpus = [p.read_bytes()[:MAX_INPUT] for p in files]
+    if not corpus and t.seeds is not None:
+        corpus = list(t.seeds().values())
+    return corpus or [b""]
+
+
+def mutate(rng: random.Random, data: bytes, corpus: list[bytes], dictionary: tuple[bytes, ...]) -> bytes:
+    buf = bytearray(data)
+    for _ in range(rng.randint(1, 4)):
+        op = rng.randrange(9)
+        n = len(buf)
+        if op == 0 and n:
+            buf[rng.randrange(n)] ^= 1 << rng.randrange(8)
+        elif op == 1 and n:
+            buf[rng.randrange(n)] = rng.choice(INTERESTING)
+        elif op == 2:
+            pos = rng.randrange(n + 1)
+            buf[pos:pos] = rng.randbytes(rng.randint(1, 8))
+        elif op == 3 and n:
+            a = rng.randrange(n)
+            del buf[a:a + rng.randint(1, 16)]
+        elif op == 4 and n:
+            a = rng.randrange(n)
+            piece = buf[a:a + rng.randint(1, 32)]
+            pos = rng.randrange(n + 1)
+            buf[pos:pos] = piece * rng.randint(1, 4)
+        elif op == 5:
+            other = rng.choice(corpus)
+            if other:
+                a = rng.randrange(len(other))
+                pos = rng.randrange(n + 1)
+                buf[pos:] = other[a:a + rng.randint(1, 256)] + buf[pos:]
+        elif op == 6 and dictionary:
+            pos = rng.randrange(n + 1)
+            buf[pos:pos] = rng.choice(dictionary)
+        elif op == 7 and n:
+            del buf[rng.randrange(n):]
+        elif op == 8 and n:
+            a = rng.randrange(n)
+            buf[a] = (buf[a] + rng.choice((-1, 1, 16, -16))) % 256
+    return bytes(buf[:MAX_INPUT])
+
+
+def make_input(t: Target, corpus: list[bytes], seed: int, index: int) -> bytes:
+    rng = random.Random(f"{seed}:{t.name}:{index}")
+    roll = rng.random()
+    if roll < 0.03:
+        return rng.randbytes(rng.randrange(256))
+    if roll < 0.08:
+        return rng.choice(corpus)
+    return mutate(rng, rng.choice(corpus), corpus, t.dictionary)
+
+
+@dataclass
+class Result:
+    target: str
+    seed: int
+    inputs: int = 0
+    seconds: float = 0.0
+    failures: list[str] = field(default_factory=list)
+    stopped: bool = False  # ended early (SIGTERM/Ctrl-C): ``inputs`` says how far it got
+    slowest_ms: float = 0.0
+    peak_kib: float = 0.0
+    rss_start_mib: float = 0.0
+    rss_end_mib: float = 0.0
+
+    @property
+    def rate(self) -> float:
+        return self.inputs / self.seconds if self.seconds else 0.0
+
+    def line(self) -> str:
+        verdict = "ok" if not self.failures else f"FAILED ({len(self.failures)})"
+        if self.stopped:
+            verdict += ", stopped early"
+        return (f"{self.target:12s} {self.inputs:>9d} inputs  {self.rate:>8.0f}/s  slowest {self.slowest_ms:7.2f} ms  "
+                f"peak {self.peak_kib:8.0f} KiB  rss {self.rss_start_mib:.0f}->{self.rss_end_mib:.0f} MiB  {verdict}")
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _on_alarm(_signum, _frame) -> None:
+    raise Hang()
+
+
+class Stopped(Exception):
+    """SIGTERM or Ctrl-C: the run ends early and reports how far it got."""
+
+
+def _on_term(_signum, _frame) -> None:
+    raise Stopped()
+
+
+def _call(t: Target, data: bytes, time_limit: float) -> BaseException | None:
+    """Run one input; return the exception that counts as a failure, else None (documented ones are fine)."""
+    signal.setitimer(signal.ITIMER_REAL, time_limit)
+    try:
+        t.run(data)
+    except Hang as exc:
+        return exc
+    except t.allowed as exc:
+        if not str(exc).strip():
+            return AssertionError(f"{type(exc).__name__} without a message")
+        return None
+    except BaseException as exc:  # noqa: BLE001 - everything else is the finding
+        if isinstance(exc, (KeyboardInterrupt, Stopped)):
+            raise
+        return exc
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+    return None
+
+
+def save_failure(t: Target, seed: int, index: int, data: bytes, exc: BaseException) -> str:
+    FAILURES.mkdir(parents=True, exist_ok=True)
+    digest = hashlib.sha1(data).hexdigest()[:12]
+    path = FAILURES / f"{t.name}-{digest}.bin"
+    path.write_bytes(data)
+    shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+    return (f"{t.name} input {index} (seed {seed}): {type(exc).__name__}: {exc!s:.200}; saved {shown}; "
+            f"reproduce: bench/fuzz.py {t.name} --reproduce {shown} (or --seed {seed} --only {index})")
+
+
+def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, mem_every: int = 5000,
+               peak_mib: float = 64.0, rss_growth_mib: float = 64.0, max_failures: int = 5,
+               progress: bool = False, only: int | None = None) -> Result:
+    corpus = load_corpus(t)
+    result = Result(t.name, seed)
+    old_handler = signal.signal(signal.SIGALRM, _on_alarm)
+    old_term = signal.signal(signal.SIGTERM, _on_term) if progress else None
+    warm = max(1, inputs // 10)
+    start = time.perf_counter()
+    indices = range(inputs) if only is None else (only,)
+    try:
+        for i in indices:
+            data = make_input(t, corpus, seed, i)
+            traced = mem_every and i % mem_every == mem_every - 1
+            if traced:
+                tracemalloc.start()
+            t0 = time.perf_counter()
+            exc = _call(t, data, time_limit)
+            ms = (time.perf_counter() - t0) * 1000
+            if traced:
+                _, peak = tracemalloc.get_traced_memory()
+                tracemalloc.stop()
+                result.peak_kib = max(result.peak_kib, peak / 1024)
+                if peak > peak_mib * 2**20 and exc is None:
+                    exc = MemoryError(f"peak {peak / 2**20:.1f} MiB over {peak_mib} MiB")
+            result.slowest_ms = max(result.slowest_ms, ms)
+            if exc is not None:
+                result.failures.append(save_failure(t, seed, i, data, exc))
+                if len(result.failures) >= max_failures:
+                    break
+            result.inputs += 1
+            if i + 1 == warm:
+                result.rss_start_mib = _rss_mib()
+            if progress and (i + 1) % 100000 == 0:
+                print(f"  {t.name}: {i + 1} inputs, {(i + 1) / (time.perf_counter() - start):.0f}/s", flush=True)
+    except (KeyboardInterrupt, Stopped):
+        result.stopped = True
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old_handler)
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    result.seconds = time.perf_counter() - start
+    result.rss_end_mib = _rss_mib()
+    if not result.rss_start_mib:
+        result.rss_start_mib = result.rss_end_mib
+    if result.rss_end_mib - result.rss_start_mib > rss_growth_mib:
+        result.failures.append(f"{t.name}: RSS grew {result.rss_end_mib - result.rss_start_mib:.0f} MiB after warm-up "
+                               f"(bound {rss_growth_mib} MiB)")
+    return result
+
+
+def write_seeds() -> None:
+    for t in TARGETS.values():
+        if t.seeds is None:
+            continue
+        d = CORPUS / t.corpus
+        d.mkdir(parents=True, exist_ok=True)
+        suffix = ".txt" if t.corpus == "wire" else ".bin"
+        for name, data in t.seeds().items():
+            (d / f"seed-{name}{suffix}").write_bytes(data)
+        print(f"{d.relative_to(ROOT)}: {len(list(d.iterdir()))} files")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("targets", nargs="*", help=f"default: all ({', '.join(TARGETS)})")
+    parser.add_argument("--inputs", type=int, default=1_000_000)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--time-limit", type=float, default=1.0, help="seconds per input (default 1)")
+    parser.add_argument("--mem-every", type=int, default=5000, help="trace one input's memory in N (0: never)")
+    parser.add_argument("--peak-mib", type=float, default=64.0)
+    parser.add_argument("--rss-growth-mib", type=float, default=64.0)
+    parser.add_argument("--only", type=int, help="run input number ONLY of the seed's sequence alone")
+    parser.add_argument("--reproduce", metavar="FILE", help="run one saved input and show its traceback")
+    parser.add_argument("--list", action="store_true")
+    parser.add_argument("--write-seeds", action="store_true")
+    parser.add_argument("--json", metavar="FILE", help="append each target's result as a JSON line")
+    args = parser.parse_args(argv)
+    if args.list:
+        for t in TARGETS.values():
+            print(f"{t.name:12s} corpus tests/data/corpus/{t.corpus}/  allowed: "
+                  f"{', '.join(e.__name__ for e in t.allowed) or 'nothing'}")
+        return 0
+    if args.write_seeds:
+        write_seeds()
+        return 0
+    names = args.targets or list(TARGETS)
+    unknown = [n for n in names if n not in TARGETS]
+    if unknown:
+        parser.error(f"unknown target(s) {', '.join(unknown)} (known: {', '.join(TARGETS)})")
+    if args.reproduce:
+        (name,) = names
+        TARGETS[name].run(Path(args.reproduce).read_bytes())  # the traceback is the report
+        print("no failure")
+        return 0
+    failed = False
+    for name in names:
+        result = run_target(TARGETS[name], args.inputs, args.seed, time_limit=args.time_limit,
+                            mem_every=args.mem_every, peak_mib=args.peak_mib,
+                            rss_growth_mib=args.rss_growth_mib, progress=True, only=args.only)
+        print(result.line(), flush=True)
+        for failure in result.failures:
+            print("  " + failure)
+        failed |= bool(result.failures)
+        if result.stopped:
+            break
+        if args.json:
+            with open(args.json, "a") as fh:
+                fh.write(json.dumps({"target": name, "seed": args.seed, "inputs": result.inputs,
+                                     "stopped": result.stopped,
+                                     "seconds": round(result.seconds, 1), "rate": round(result.rate),
+                                     "slowest_ms": round(result.slowest_ms, 2), "peak_kib": round(result.peak_kib),
+                                     "rss_mib": [round(result.rss_start_mib), round(result.rss_end_mib)],
+                                     "failures": result.failures}) + "\n")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
