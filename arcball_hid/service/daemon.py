@@ -182,7 +182,7 @@ class Daemon:
             "pid": os.getpid(),
             "config": self.config.path,
             "state_file": str(self.state.path),
-            "state": dict(self.state.counters),
+            "state": self.state.status(),
             "devices": [d.status() for d in self.devices.values()],
             "outputs": [o.status() for o in self.outputs],
         }

@@ -12,6 +12,12 @@ Rules:
   much rotation and an idle daemon never touches the disk.
 * Reading never raises: a missing file is the first start; a corrupt file,
   or a bad entry in it, is logged and ignored (the devices start at identity).
+* Writing never raises either.  A write that fails (disk full, read-only file
+  system, directory gone) leaves the old file in place, is logged once when
+  saving starts failing (a warning; not again per retry, at most a changed
+  reason is logged again), shows in ``status()["error"]`` while it lasts, and
+  is retried at every interval; the first write that succeeds again logs it
+  and clears the error.
 
 Time is an argument (``now_ns``); this module does not read the clock.  It does
 file I/O and nothing else, so the daemon may call ``write`` from a worker thread
@@ -106,6 +112,7 @@ class StateFile:
         self.orientations: dict[str, Quat] = {}
         self.dirty = False
         self.counters = {"writes": 0, "write_errors": 0}
+        self.error: str | None = None  # why saving fails now (None: it works)
         self._last_write_ns: int | None = None
 
     def load(self) -> dict[str, Quat]:
@@ -143,16 +150,31 @@ class StateFile:
         return encode_state(self.orientations)
 
     def write(self, data: bytes) -> bool:
-        """Write ``data`` atomically.  Never raises: an OSError is logged and counted."""
+        """Write ``data`` atomically.  Never raises: an OSError is counted, and logged once (rules above)."""
         try:
             write_atomic(self.path, data)
         except OSError as exc:
             self.counters["write_errors"] += 1
-            log.warning("state file %s: cannot write (%s)", self.path, exc)
+            reason = exc.strerror or str(exc)
+            if self.error is None:
+                log.warning("state file %s: cannot write (%s); serving on, retrying every %d ms",
+                            self.path, reason, self.interval_ns // 1_000_000)
+            elif reason != self.error:
+                log.warning("state file %s: cannot write (%s) now", self.path, reason)
+            else:
+                log.debug("state file %s: still cannot write (%s)", self.path, reason)
+            self.error = reason
             self.dirty = True  # try again at the next interval
             return False
         self.counters["writes"] += 1
+        if self.error is not None:
+            log.info("state file %s: writing again (after %d failed writes)", self.path, self.counters["write_errors"])
+            self.error = None
         return True
+
+    def status(self) -> dict[str, Any]:
+        """For the daemon's ``status``: the counters and ``error`` (why saving fails now, or None)."""
+        return {**self.counters, "error": self.error}
 
     def written(self, now_ns: int) -> None:
         self._last_write_ns = now_ns
