@@ -19,7 +19,9 @@ A run fails (exit 1) on
 * an exception the target does not document (``Target.allowed``), or one of
   those with an empty message (an error is due, so it must say something);
 * a broken invariant the target asserts (AssertionError);
-* an input that takes longer than ``--time-limit`` (SIGALRM interrupts a hang);
+* an input that takes more than ``--time-limit`` seconds of CPU (SIGPROF
+  interrupts a hang; CPU time, not wall time, so a machine shared with other
+  work gives no false alarms);
 * memory: every ``--mem-every`` inputs one is run under tracemalloc and its
   peak must stay under ``--peak-mib``; the process RSS after warm-up (the first
   10 %) must not grow by more than ``--rss-growth-mib``.
@@ -76,7 +78,7 @@ MAX_INPUT = 65536
 
 
 class Hang(Exception):
-    """Raised by the SIGALRM handler: the input ran past the time limit."""
+    """Raised by the SIGPROF handler: the input ran past its CPU-time limit."""
 
 
 @dataclass
@@ -417,6 +419,7 @@ class Result:
     seed: int
     inputs: int = 0
     seconds: float = 0.0
+    cpu_seconds: float = 0.0  # the process's CPU time: the rate that does not depend on the machine's load
     failures: list[str] = field(default_factory=list)
     stopped: bool = False  # ended early (SIGTERM/Ctrl-C): ``inputs`` says how far it got
     slowest_ms: float = 0.0
@@ -432,7 +435,8 @@ class Result:
         verdict = "ok" if not self.failures else f"FAILED ({len(self.failures)})"
         if self.stopped:
             verdict += ", stopped early"
-        return (f"{self.target:12s} {self.inputs:>9d} inputs  {self.rate:>8.0f}/s  slowest {self.slowest_ms:7.2f} ms  "
+        cpu_rate = self.inputs / self.cpu_seconds if self.cpu_seconds else 0.0
+        return (f"{self.target:12s} {self.inputs:>9d} inputs  {self.rate:>8.0f}/s ({cpu_rate:.0f}/CPU-s)  slowest {self.slowest_ms:7.2f} ms  "
                 f"peak {self.peak_kib:8.0f} KiB  rss {self.rss_start_mib:.0f}->{self.rss_end_mib:.0f} MiB  {verdict}")
 
 
@@ -455,7 +459,7 @@ def _on_term(_signum, _frame) -> None:
 
 def _call(t: Target, data: bytes, time_limit: float) -> BaseException | None:
     """Run one input; return the exception that counts as a failure, else None (documented ones are fine)."""
-    signal.setitimer(signal.ITIMER_REAL, time_limit)
+    signal.setitimer(signal.ITIMER_PROF, time_limit)
     try:
         t.run(data)
     except Hang as exc:
@@ -469,7 +473,7 @@ def _call(t: Target, data: bytes, time_limit: float) -> BaseException | None:
             raise
         return exc
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.setitimer(signal.ITIMER_PROF, 0)
     return None
 
 
@@ -488,10 +492,10 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
                progress: bool = False, only: int | None = None) -> Result:
     corpus = load_corpus(t)
     result = Result(t.name, seed)
-    old_handler = signal.signal(signal.SIGALRM, _on_alarm)
+    old_handler = signal.signal(signal.SIGPROF, _on_alarm)
     old_term = signal.signal(signal.SIGTERM, _on_term) if progress else None
     warm = max(1, inputs // 10)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     indices = range(inputs) if only is None else (only,)
     try:
         for i in indices:
@@ -499,9 +503,9 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
             traced = mem_every and i % mem_every == mem_every - 1
             if traced:
                 tracemalloc.start()
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             exc = _call(t, data, time_limit)
-            ms = (time.perf_counter() - t0) * 1000
+            ms = (time.process_time() - t0) * 1000  # CPU time, as the limit
             if traced:
                 _, peak = tracemalloc.get_traced_memory()
                 tracemalloc.stop()
@@ -521,11 +525,12 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
     except (KeyboardInterrupt, Stopped):
         result.stopped = True
     finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old_handler)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGPROF, old_handler)
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
     result.seconds = time.perf_counter() - start
+    result.cpu_seconds = time.process_time() - cpu_start
     result.rss_end_mib = _rss_mib()
     if not result.rss_start_mib:
         result.rss_start_mib = result.rss_end_mib
@@ -552,7 +557,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("targets", nargs="*", help=f"default: all ({', '.join(TARGETS)})")
     parser.add_argument("--inputs", type=int, default=1_000_000)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--time-limit", type=float, default=1.0, help="seconds per input (default 1)")
+    parser.add_argument("--time-limit", type=float, default=1.0, help="CPU seconds per input (default 1)")
     parser.add_argument("--mem-every", type=int, default=5000, help="trace one input's memory in N (0: never)")
     parser.add_argument("--peak-mib", type=float, default=64.0)
     parser.add_argument("--rss-growth-mib", type=float, default=64.0)
@@ -595,6 +600,8 @@ def main(argv: list[str] | None = None) -> int:
                 fh.write(json.dumps({"target": name, "seed": args.seed, "inputs": result.inputs,
                                      "stopped": result.stopped,
                                      "seconds": round(result.seconds, 1), "rate": round(result.rate),
+                                     "cpu_seconds": round(result.cpu_seconds, 1),
+                                     "cpu_rate": round(result.inputs / result.cpu_seconds) if result.cpu_seconds else 0,
                                      "slowest_ms": round(result.slowest_ms, 2), "peak_kib": round(result.peak_kib),
                                      "rss_mib": [round(result.rss_start_mib), round(result.rss_end_mib)],
                                      "failures": result.failures}) + "\n")
