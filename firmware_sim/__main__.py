@@ -2,6 +2,7 @@
 
     python -m firmware_sim --pty [--link /tmp/ttyACM0] [--opt gesture=circle --opt drop=0.05 ...]
     python -m firmware_sim --capture out.bin --opt gesture=drag --opt rate=500
+    python -m firmware_sim --pty --opt rate=500 --speed 10   # a flood: 10x the rate it declares
 
 ``--pty`` prints the path to open on its first line (the link if given), then
 runs (looping the gesture unless ``--opt loop=0``) until interrupted.  Options
@@ -29,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                         help=f"firmware option ({', '.join(OPTION_NAMES)}, g_<gesture param>)")
     parser.add_argument("--no-wait", action="store_true", help="start streaming without waiting for the host")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="play device time this many times faster (10: a flood at 10x the rate)")
     args = parser.parse_args(argv)
     try:
         options = dict(item.split("=", 1) for item in args.opt)
@@ -43,7 +46,10 @@ def main(argv: list[str] | None = None) -> int:
         size = write_capture(args.capture, firmware)
         print(f"{args.capture}: {size} bytes, {firmware.injected['reports']} reports")
         return 0
-    runner = PtyRunner(firmware, link=args.link, wait_for_host=not args.no_wait)
+    if not args.speed > 0:
+        print("firmware_sim: --speed must be > 0", file=sys.stderr)
+        return 2
+    runner = PtyRunner(firmware, link=args.link, wait_for_host=not args.no_wait, speed=args.speed)
     print(runner.start(), flush=True)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
