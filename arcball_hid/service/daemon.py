@@ -19,6 +19,11 @@ Rules:
   counted there; a device whose descriptor has nothing usable is reported in
   ``status`` (state "unusable") and its reports are ignored; an exception in
   one device's task is logged and the device restarted after a pause.
+* The socket file is watched (every ``SOCKET_CHECK_S``): deleted under the
+  running daemon, it is bound again at the same path (logged once); replaced
+  by someone else's file or socket, it is left alone and ``status`` says so
+  (``socket.problem``), the clients already connected are served on, and it
+  is bound again once the path is free.  Not for sockets systemd hands over.
 * Signals: SIGTERM/SIGINT stop cleanly (state flushed, socket removed,
   ``STOPPING=1``); SIGHUP reloads the config file: devices added, removed or
   changed are started, stopped or restarted (keeping their orientation);
@@ -52,6 +57,8 @@ from arcball_hid.service.server import Server
 from arcball_hid.service.state import StateFile
 
 log = logging.getLogger("arcball_hid.service.daemon")
+
+SOCKET_CHECK_S = 1.0  # how often the daemon checks that its socket file is still its own
 
 
 # ---------------------------------------------------------------------------
@@ -140,6 +147,10 @@ class Daemon:
         self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
         self._stopping = False  # stop() began: no reload starts any more
         self._started = False
+        # The socket file we bound: (st_dev, st_ino), None when systemd handed the socket over.
+        self._socket_id: tuple[int, int] | None = None
+        self._socket_task: asyncio.Task[None] | None = None
+        self.socket_status: dict[str, Any] = {"path": str(self.socket_path), "problem": None, "rebinds": 0}
 
     # -- server.Controller ------------------------------------------------------
     def device_names(self) -> list[str]:
@@ -183,6 +194,7 @@ class Daemon:
             "config": self.config.path,
             "state_file": str(self.state.path),
             "state": self.state.status(),
+            "socket": dict(self.socket_status),
             "devices": [d.status() for d in self.devices.values()],
             "outputs": [o.status() for o in self.outputs],
         }
@@ -200,6 +212,8 @@ class Daemon:
         else:
             d = self.config.daemon
             await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group)
+            st = os.stat(self.socket_path)
+            self._socket_id = (st.st_dev, st.st_ino)
         if self.config.daemon.tcp:
             from arcball_hid.paths import parse_hostport  # the one HOST:PORT reader (config checked it)
 
@@ -211,6 +225,8 @@ class Daemon:
             output.start()
         self._started = True
         self._state_task = asyncio.get_running_loop().create_task(self._state_loop(), name="state")
+        if self._socket_id is not None:
+            self._socket_task = asyncio.get_running_loop().create_task(self._watch_socket(), name="socket-watch")
         self._install_signals()
         # Everything allocated so far (modules, numpy, config) lives as long as the daemon:
         # move it out of the collector's sight, so a full collection scans only what the
@@ -273,6 +289,9 @@ class Daemon:
                 await self._reload_task
             except Exception:  # logged; the shutdown goes on
                 log.exception("reload failed")
+        if self._socket_task is not None:
+            self._socket_task.cancel()
+            await asyncio.wait([self._socket_task])
         for runner in list(self.devices.values()):
             await runner.stop()
         for output in self.outputs:
@@ -324,6 +343,45 @@ class Daemon:
         self.config = replace(new, daemon=replace(self.config.daemon, log_level=new.daemon.log_level))
         log.info("reloaded devices=%s", ",".join(self.devices))
         systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+
+    async def _watch_socket(self) -> None:
+        """Every SOCKET_CHECK_S: is the socket file still ours?  See the module rules."""
+        while True:
+            await asyncio.sleep(SOCKET_CHECK_S)
+            await self.check_socket()
+
+    async def check_socket(self) -> None:
+        """One check of the socket file: bind again if it was deleted, report it if it was replaced."""
+        path, status = self.socket_path, self.socket_status
+        try:
+            st = os.lstat(path)
+        except FileNotFoundError:
+            st = None
+        except OSError as exc:  # the directory itself unreadable: say so, try again later
+            self._socket_problem(f"cannot check ({exc.strerror})")
+            return
+        if st is not None and (st.st_dev, st.st_ino) == self._socket_id:
+            return
+        if st is not None:
+            self._socket_problem("replaced by another file; new clients cannot reach this daemon")
+            return
+        d = self.config.daemon
+        try:
+            await self.server.listen_unix(path, mode=d.socket_mode, group=d.socket_group)
+            st = os.stat(path)
+        except (ArcballHidError, OSError) as exc:
+            self._socket_problem(f"deleted, and binding it again failed ({exc})")
+            return
+        self._socket_id = (st.st_dev, st.st_ino)
+        status["rebinds"] += 1
+        log.warning("socket %s %s; listening there again", path,
+                    "was deleted" if status["problem"] is None else "is free again")
+        status["problem"] = None
+
+    def _socket_problem(self, problem: str) -> None:
+        if self.socket_status["problem"] != problem:  # once per problem, not at every check
+            log.warning("socket %s: %s", self.socket_path, problem)
+            self.socket_status["problem"] = problem
 
     async def _state_loop(self) -> None:
         """Write the state file every interval while it changed, until ``stop()`` sets the flag.
