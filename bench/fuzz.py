@@ -42,6 +42,7 @@ default tier; new targets are picked up there by themselves.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import os
@@ -292,10 +293,10 @@ class _FuzzOutput(Output):
 def fuzz_output_url(data: bytes) -> None:
     """``open_output`` and ``outputs.base.Output``'s URL, port and option parsing."""
     url = data.decode("utf-8", errors="surrogateescape")
-    try:
+    # Most schemes are not registered (yet): an OutputError there is expected, and the base
+    # parser below is then the target.
+    with contextlib.suppress(OutputError):
         open_output(url)
-    except OutputError:
-        pass  # most schemes are not registered (yet): then the base parser below is the target
     _FuzzOutput(url)
 
 

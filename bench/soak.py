@@ -45,6 +45,7 @@ quarters of the samples after warm-up:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import os
 import shutil
@@ -126,12 +127,10 @@ class Soak:
         self.procs.append(daemon)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
-            try:
+            with contextlib.suppress(OSError, KeyError, IndexError):  # not up yet: wait until the deadline
                 with Client(self.socket, timeout=2) as c:
                     if c.status()["devices"][0]["state"] == "connected":
                         return daemon.pid
-            except (OSError, KeyError, IndexError):
-                pass  # not up yet: keep waiting until the deadline
             if daemon.poll() is not None:
                 raise SystemExit(f"the daemon exited: {(self.dir / 'daemon.log').read_text()}")
             time.sleep(0.2)

@@ -13,6 +13,7 @@ in the default tier, a hundred under ``-m soak``.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import random
 import shutil
@@ -69,13 +70,10 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
                     errors.append(exc)
 
             def subscriber() -> None:
-                try:
-                    with d.client() as c:
-                        for _ in c.subscribe():
-                            if stop.is_set():
-                                return
-                except OSError:
-                    pass  # cut by the kill, as above
+                with contextlib.suppress(OSError), d.client() as c:  # cut by the kill, as above
+                    for _ in c.subscribe():
+                        if stop.is_set():
+                            return
 
             threads = [threading.Thread(target=setter)] + [threading.Thread(target=subscriber) for _ in range(2)]
             for t in threads:
