@@ -91,10 +91,10 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
             saved = decode_state(state.read_bytes())  # valid: decodes, every entry good
             assert "sim" in saved
             q = saved.get("dev")
-            if q is None:
-                # Not saved yet: then every value the daemon accepted must be younger than the bound.
+            if q is None or q == expected_restore:
+                # Not saved since this start: every value the daemon accepted must be younger than the bound.
                 age = t_kill - min(accepted.values()) if accepted else 0.0
-                q = (1.0, 0.0, 0.0, 0.0)
+                q = q or (1.0, 0.0, 0.0, 0.0)
             elif matches := [j for j in accepted if max(abs(a - b) for a, b in zip(_quat(j), q)) < 1e-9]:
                 age = max(0.0, t_kill - accepted[matches[-1]])
             else:
