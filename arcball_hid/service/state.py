@@ -12,6 +12,9 @@ Rules:
   much rotation and an idle daemon never touches the disk.
 * Reading never raises: a missing file is the first start; a corrupt file,
   or a bad entry in it, is logged and ignored (the devices start at identity).
+  ``load`` also removes the temp files of writes a crash interrupted
+  (``.NAME.*.tmp`` beside the file, the names ``write_atomic`` uses), so
+  repeated crashes do not pile them up.
 * Writing never raises either.  A write that fails (disk full, read-only file
   system, directory gone) leaves the old file in place, is logged once when
   saving starts failing (a warning; not again per retry, at most a changed
@@ -117,6 +120,7 @@ class StateFile:
 
     def load(self) -> dict[str, Quat]:
         """Read the file; never raises.  Returns (and keeps) the orientations found."""
+        self._remove_stale_temps()
         try:
             data = self.path.read_bytes()
         except FileNotFoundError:
@@ -132,6 +136,21 @@ class StateFile:
             return {}
         self.orientations.update(found)
         return dict(found)
+
+    def _remove_stale_temps(self) -> None:
+        """Temp files of writes a crash (kill -9, power loss) interrupted: never complete, never read."""
+        try:
+            stale = list(self.path.parent.glob(f".{self.path.name}.*.tmp"))
+        except OSError as exc:
+            log.debug("state file %s: cannot look for stale temp files (%s)", self.path, exc)
+            return
+        for tmp in stale:
+            try:
+                tmp.unlink()
+            except OSError as exc:
+                log.warning("state file %s: cannot remove the stale temp file %s (%s)", self.path, tmp.name, exc)
+            else:
+                log.info("state file %s: removed %s, left by an interrupted write", self.path, tmp.name)
 
     def update(self, device: str, q: Quat) -> None:
         if self.orientations.get(device) != q:

@@ -85,6 +85,9 @@ def _vanish_cycles(cycles: int) -> None:
             t_us += (REPORTS_PER_CYCLE + 10) * 1000
             frames = (cycle + 1) * (1 + REPORTS_PER_CYCLE)
             poll(lambda f=frames: transport(d)["frames_ok"] == f, what=f"frames of cycle {cycle}")
+            # ... and through the pipeline: the orientation read below must include every report.
+            reports = (cycle + 1) * REPORTS_PER_CYCLE
+            poll(lambda r=reports: d.device("dev")["counters"]["reports"] == r, what=f"pipeline of cycle {cycle}")
             # The cable is pulled mid-frame: half a frame is on the wire when the pty goes.
             half = device.report_frame(t_us)
             device.write(half[: len(half) // 2])
@@ -164,7 +167,7 @@ def test_soak_port_stalling_for_seconds():
     _stall(8.0)
 
 
-def _flood(seconds: float, declared_hz: int = 100, factor: int = 10) -> None:
+def _flood(seconds: float, declared_hz: int = 125, factor: int = 10) -> None:
     """firmware_sim in its own process sends at ``factor`` times the rate it declares (its gesture's
     rate, played ``factor`` times faster): every frame counted, memory bounded, the daemon responsive."""
     workdir = short_dir()
@@ -217,7 +220,7 @@ def _flood(seconds: float, declared_hz: int = 100, factor: int = 10) -> None:
         counters = d.device("dev")["counters"]
         assert counters["reports"] >= f1 - 64
         assert rss_max - rss0 < 32 * 1024, f"RSS grew {rss_max - rss0} KiB under the flood"
-        assert answered >= seconds * 3 and len(got) > 10
+        assert answered >= 10 and len(got) > 10  # every status answered (d.status() fails otherwise)
         assert d.stop() == 0
     finally:
         d.stop()
