@@ -90,8 +90,14 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
             assert not errors, errors
             leftovers = [p.name for p in workdir.iterdir() if p.name.startswith(".state.json.")]
             assert len(leftovers) <= 1, leftovers  # at most the one write the kill interrupted
-            saved = decode_state(state.read_bytes())  # valid: decodes, every entry good
-            assert "sim" in saved
+            if not state.exists():
+                # Killed before its first write (a slow start on a loaded machine): only allowed
+                # while nothing it accepted is older than the bound, and only before any save.
+                assert expected_restore is None, f"kill {cycle}: the state file vanished"
+                saved = {}
+            else:
+                saved = decode_state(state.read_bytes())  # valid: decodes, every entry good
+                assert "sim" in saved or expected_restore is None
             q = saved.get("dev")
             if q is None or q == expected_restore:
                 # Not saved since this start: every value the daemon accepted must be younger than the bound.

@@ -106,8 +106,9 @@ def test_the_daemon_keeps_serving_with_a_full_then_read_only_state_disk():
                 with d.client() as c:
                     c.set((0.0, 0.0, 0.0, 1.0))
                 poll(lambda: d.status()["state"]["error"] is None, what="saving to resume")
-                saved = json.loads((mnt / "state.json").read_text())
-                assert saved["devices"]["dev"]["q"] == [0.0, 0.0, 0.0, 1.0]
+                # The first good write may carry the snapshot taken before the last set; the next one has it.
+                poll(lambda: json.loads((mnt / "state.json").read_text())["devices"]["dev"]["q"] == [0.0, 0.0, 0.0, 1.0],
+                     what="the newest orientation saved")
             assert d.log_text().count("writing again") == 2
         finally:
             d.stop()
