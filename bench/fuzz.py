@@ -594,8 +594,6 @@ def main(argv: list[str] | None = None) -> int:
         for failure in result.failures:
             print("  " + failure)
         failed |= bool(result.failures)
-        if result.stopped:
-            break
         if args.json:
             with open(args.json, "a") as fh:
                 fh.write(json.dumps({"target": name, "seed": args.seed, "inputs": result.inputs,
@@ -606,6 +604,8 @@ def main(argv: list[str] | None = None) -> int:
                                      "slowest_ms": round(result.slowest_ms, 2), "peak_kib": round(result.peak_kib),
                                      "rss_mib": [round(result.rss_start_mib), round(result.rss_end_mib)],
                                      "failures": result.failures}) + "\n")
+        if result.stopped:
+            break
     return 1 if failed else 0
 
 
