@@ -21,6 +21,11 @@ Rules:
   a stage while it handles a read is logged and that read skipped (counted in
   the device's ``errors``), one anywhere else in a device's task is logged and
   the device restarted after a pause.
+* The socket file is watched (every ``SOCKET_CHECK_S``): deleted under the
+  running daemon, it is bound again at the same path (logged once); replaced
+  by someone else's file or socket, it is left alone and ``status`` says so
+  (``socket.problem``), the clients already connected are served on, and it
+  is bound again once the path is free.  Not for sockets systemd hands over.
 * Signals: SIGTERM/SIGINT stop cleanly (state flushed, socket removed,
   ``STOPPING=1``); SIGHUP reloads the config file: devices added, removed or
   changed are started, stopped or restarted (keeping their orientation);
@@ -58,6 +63,8 @@ from arcball_hid.sources.web import WebSource
 from arcball_hid.service.state import StateFile
 
 log = logging.getLogger("arcball_hid.service.daemon")
+
+SOCKET_CHECK_S = 1.0  # how often the daemon checks that its socket file is still its own
 
 
 # ---------------------------------------------------------------------------
@@ -185,6 +192,10 @@ class Daemon:
         self._started = False
         for oc in config.outputs:  # checked at load time: building them again cannot fail
             self.add_output(open_output(oc.url, name=oc.name))
+        # The socket file we bound: (st_dev, st_ino), None when systemd handed the socket over.
+        self._socket_id: tuple[int, int] | None = None
+        self._socket_task: asyncio.Task[None] | None = None
+        self.socket_status: dict[str, Any] = {"path": str(self.socket_path), "problem": None, "rebinds": 0}
 
     # -- server.Controller ------------------------------------------------------
     def device_names(self) -> list[str]:
@@ -262,7 +273,8 @@ class Daemon:
             "event_loop": loop_name(asyncio.get_running_loop()),
             "config": self.config.path,
             "state_file": str(self.state.path),
-            "state": dict(self.state.counters),
+            "state": self.state.status(),
+            "socket": dict(self.socket_status),
             "devices": [d.status() for d in self.devices.values()],
             "outputs": [o.status() for o in self.outputs],
             "web": self.web.status() if self.web is not None else None,
@@ -282,6 +294,8 @@ class Daemon:
         else:
             await self.server.listen_unix(self.socket_path, mode=d.socket_mode, group=d.socket_group,
                                           control=d.control)
+            st = os.stat(self.socket_path)
+            self._socket_id = (st.st_dev, st.st_ino)
         if d.tcp:
             from arcball_hid.paths import parse_hostport  # the one HOST:PORT reader (config checked it)
 
@@ -297,6 +311,8 @@ class Daemon:
             output.start()
         self._started = True
         self._state_task = asyncio.get_running_loop().create_task(self._state_loop(), name="state")
+        if self._socket_id is not None:
+            self._socket_task = asyncio.get_running_loop().create_task(self._watch_socket(), name="socket-watch")
         self._install_signals()
         # Everything allocated so far (modules, numpy, config) lives as long as the daemon:
         # move it out of the collector's sight, so a full collection scans only what the
@@ -406,6 +422,9 @@ class Daemon:
                 await self._reload_task
             except Exception:  # logged; the shutdown goes on
                 log.exception("reload failed")
+        if self._socket_task is not None:
+            self._socket_task.cancel()
+            await asyncio.wait([self._socket_task])
         for runner in list(self.devices.values()):
             await runner.stop()
         for output in self.outputs:
@@ -465,6 +484,45 @@ class Daemon:
                               outputs=self.config.outputs)
         log.info("reloaded devices=%s", ",".join(self.devices))
         systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
+
+    async def _watch_socket(self) -> None:
+        """Every SOCKET_CHECK_S: is the socket file still ours?  See the module rules."""
+        while True:
+            await asyncio.sleep(SOCKET_CHECK_S)
+            await self.check_socket()
+
+    async def check_socket(self) -> None:
+        """One check of the socket file: bind again if it was deleted, report it if it was replaced."""
+        path, status = self.socket_path, self.socket_status
+        try:
+            st = os.lstat(path)
+        except FileNotFoundError:
+            st = None
+        except OSError as exc:  # the directory itself unreadable: say so, try again later
+            self._socket_problem(f"cannot check ({exc.strerror})")
+            return
+        if st is not None and (st.st_dev, st.st_ino) == self._socket_id:
+            return
+        if st is not None:
+            self._socket_problem("replaced by another file; new clients cannot reach this daemon")
+            return
+        d = self.config.daemon
+        try:
+            await self.server.listen_unix(path, mode=d.socket_mode, group=d.socket_group, control=d.control)
+            st = os.stat(path)
+        except (ArcballHidError, OSError) as exc:
+            self._socket_problem(f"deleted, and binding it again failed ({exc})")
+            return
+        self._socket_id = (st.st_dev, st.st_ino)
+        status["rebinds"] += 1
+        log.warning("socket %s %s; listening there again", path,
+                    "was deleted" if status["problem"] is None else "is free again")
+        status["problem"] = None
+
+    def _socket_problem(self, problem: str) -> None:
+        if self.socket_status["problem"] != problem:  # once per problem, not at every check
+            log.warning("socket %s: %s", self.socket_path, problem)
+            self.socket_status["problem"] = problem
 
     async def _state_loop(self) -> None:
         """Write the state file at most every interval while it changes, until ``stop()``.
