@@ -126,7 +126,7 @@ class Firmware:
         self._reader.start()
 
     def _answer(self) -> None:
-        decoder = framing.Decoder()
+        decoder = framing.Decoder(track_sequence=False, direction="host_to_device")  # the host's requests
         sel = selectors.DefaultSelector()
         sel.register(self.master, selectors.EVENT_READ)
         while not self._stop.is_set():

@@ -30,11 +30,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import errno
 import logging
 import os
 import socket
-import stat
 import time
 import typing
 from collections.abc import Callable, Sequence
@@ -42,12 +40,13 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import unquote
 
-from arcball_hid.errors import OutputError
+from arcball_hid.errors import ArcballHidError, OutputError
 from arcball_hid.outputs.base import Output, OutputUnavailable
 from arcball_hid.paths import default_spnav_socket_path
 from arcball_hid.reports import Controls, Orientation
 from arcball_hid.spnav_motion import TRANSLATE_CHOICES, MotionMapper, MotionScale, Step
 from arcball_hid.spnav_protocol import DeviceAnswers, SharedConfig, SpnavConnection
+from arcball_hid.unixsock import SocketInUse, bind_unix
 
 log = logging.getLogger("arcball_hid.outputs.spnav")
 
@@ -334,7 +333,12 @@ class SpnavOutput(Output):
         try:
             if not path.parent.exists():
                 path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-            sock = self._bind(path)
+            sock = bind_unix(path, self.mode, backlog=16)
+        except SocketInUse as exc:
+            raise OutputUnavailable(f"{path}: {exc}: spacenavd (or another server); not taking it over "
+                                    f"(stop spacenavd, or set [spnav] socket to another path)") from None
+        except ArcballHidError as exc:  # not a socket at the path, or the bind itself failed
+            raise OutputUnavailable(str(exc)) from None
         except PermissionError as exc:
             raise OutputUnavailable(f"cannot create {path}: {exc.strerror} (the classic /var/run/spnav.sock "
                                     f"needs write access to /var/run; see docs/spnav.md)") from None
@@ -344,49 +348,6 @@ class SpnavOutput(Output):
         self._bound = (st.st_dev, st.st_ino)
         self._server = await asyncio.get_running_loop().create_unix_server(lambda: _Client(self), sock=sock)
         log.info("output=%s listening socket=%s (libspnav programs: SPNAV_SOCKET=%s)", self.name, path, path)
-
-    def _bind(self, path: Path) -> socket.socket:
-        for _attempt in range(2):
-            sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-            old_umask = os.umask(0o777 & ~self.mode)
-            try:
-                sock.bind(str(path))
-            except OSError as exc:
-                sock.close()
-                if exc.errno != errno.EADDRINUSE:
-                    raise
-                self._remove_if_stale(path)
-                continue
-            finally:
-                os.umask(old_umask)
-            os.chmod(path, self.mode)
-            sock.listen(16)
-            sock.setblocking(False)
-            return sock
-        raise OutputUnavailable(f"{path} appeared again while binding; another server is starting?")
-
-    @staticmethod
-    def _remove_if_stale(path: Path) -> None:
-        try:
-            st = os.lstat(path)
-        except FileNotFoundError:
-            return
-        if not stat.S_ISSOCK(st.st_mode):
-            raise OutputUnavailable(f"{path} exists and is not a socket; not replacing it")
-        probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-        probe.settimeout(1.0)
-        try:
-            probe.connect(str(path))
-        except (ConnectionRefusedError, FileNotFoundError):
-            log.info("replacing stale spnav socket %s", path)
-            path.unlink(missing_ok=True)
-            return
-        except OSError as exc:
-            raise OutputUnavailable(f"{path} exists and cannot be probed ({exc}); not replacing it") from None
-        finally:
-            probe.close()
-        raise OutputUnavailable(f"{path} is in use: spacenavd (or another server) is listening on it; "
-                                f"not taking it over (stop spacenavd, or set [spnav] socket to another path)")
 
     async def _close(self) -> None:
         if self._server is not None:

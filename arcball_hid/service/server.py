@@ -68,7 +68,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import errno
 import grp
 import ipaddress
 import logging
@@ -86,6 +85,7 @@ from arcball_hid import __version__, wire
 from arcball_hid.errors import ArcballHidError
 from arcball_hid.paths import ensure_private_dir
 from arcball_hid.reports import Orientation
+from arcball_hid.unixsock import SocketInUse, bind_unix  # noqa: F401 - SocketInUse: raised through this API
 
 log = logging.getLogger("arcball_hid.service.server")
 
@@ -210,10 +210,6 @@ class Endpoint:
         self.max_clients = max_clients
         self.clients = 0
         self.refused = 0
-
-
-class SocketInUse(ArcballHidError):
-    """Another process is accepting connections on the socket path we were given."""
 
 
 class Controller(Protocol):
@@ -740,7 +736,7 @@ class Server:
         if control is not None and control not in CONTROL_MODES:
             raise ArcballHidError(f"control must be one of {', '.join(CONTROL_MODES)}, not {control!r}")
         ensure_private_dir(path)
-        sock = _bind_unix(path, mode)
+        sock = bind_unix(path, mode)
         try:
             if group:
                 try:
@@ -966,50 +962,3 @@ def _is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
-
-
-def _bind_unix(path: Path, mode: int) -> socket.socket:
-    """A listening Unix socket bound at ``path`` with ``mode``; replaces a stale file only."""
-    for _attempt in range(2):
-        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-        # Bind under a umask so the socket is never reachable with looser permissions, even briefly.
-        old_umask = os.umask(0o777 & ~mode)
-        try:
-            sock.bind(str(path))
-        except OSError as exc:
-            sock.close()
-            if exc.errno != errno.EADDRINUSE:
-                raise ArcballHidError(f"cannot bind socket {path}: {exc}") from None
-            _remove_if_stale(path)
-            continue
-        finally:
-            os.umask(old_umask)
-        # The umask above gave the file exactly ``mode``; no chmod (it would follow a link
-        # planted at the path in the meantime).
-        sock.listen(128)
-        sock.setblocking(False)
-        return sock
-    raise SocketInUse(f"socket {path} appeared again while starting; another daemon is starting?")
-
-
-def _remove_if_stale(path: Path) -> None:
-    """Unlink ``path`` if it is a socket nobody accepts on; raise SocketInUse if one does."""
-    try:
-        st = os.lstat(path)
-    except FileNotFoundError:
-        return
-    if not stat.S_ISSOCK(st.st_mode):
-        raise ArcballHidError(f"{path} exists and is not a socket; refusing to replace it")
-    probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-    probe.settimeout(1.0)
-    try:
-        probe.connect(str(path))
-    except (ConnectionRefusedError, FileNotFoundError):
-        log.info("replacing stale socket %s", path)
-        path.unlink(missing_ok=True)
-        return
-    except OSError as exc:
-        raise SocketInUse(f"socket {path} exists and cannot be probed ({exc}); not replacing it") from None
-    finally:
-        probe.close()
-    raise SocketInUse(f"another arcball-hid is already listening on {path}")

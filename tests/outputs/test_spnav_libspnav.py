@@ -273,7 +273,7 @@ class WheelFirmware:
         threading.Thread(target=self._answer, daemon=True).start()
 
     def _answer(self) -> None:
-        decoder = self.framing.Decoder()
+        decoder = self.framing.Decoder(track_sequence=False, direction="host_to_device")  # reads the host's requests
         while True:
             try:
                 data = self.os.read(self.master, 4096)
