@@ -140,7 +140,6 @@ def run(name: str, rate_hz: int, absolute: bool, faults: dict, seed: int = 1, ge
             continue
         # Per frame, as the serial source passes them on: the gap before it (counted, and
         # estimated with fill_lost), or a late frame giving one back.
-        pipe.note_losses(ev.lost_before - (1 if ev.late else 0))
         report = hid.decode(RawReport(ev.t_us, ev.data, lost_before=ev.lost_before, late=ev.late))
         if report is None:
             continue

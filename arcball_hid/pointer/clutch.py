@@ -14,9 +14,15 @@ last motion + ``rest_ms``), whenever that is noticed: call ``tick(t_us)`` with
 ``t_us`` the time of each report *before* ``update`` (the pipeline does), and
 whenever time passes without reports; ``tick`` then only says how soon the END
 is seen, never whether it happens.  Nothing here raises.
+
+For runs of reports: ``first_button_event(masks)`` finds, in button mode, the
+first report whose buttons begin or end a drag; between events a clutch drag
+only needs to know when it last moved (``moved_at``).
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from arcball_hid.pointer.settings import DragSettings
 
@@ -27,7 +33,7 @@ END = "end"
 class Clutch:
     """The drag-session state machine of one device (or of its encoders)."""
 
-    __slots__ = ("mode", "buttons", "rest_us", "start_counts", "dragging", "_t_motion")
+    __slots__ = ("mode", "buttons", "rest_us", "start_counts", "dragging", "_t_motion", "_bits")
 
     def __init__(self, settings: DragSettings, mode: str | None = None) -> None:
         self.mode = mode or settings.mode
@@ -36,6 +42,7 @@ class Clutch:
         self.start_counts = settings.start_counts
         self.dragging = False
         self._t_motion = 0
+        self._bits = sum(1 << (b - 1) for b in self.buttons if b > 0)  # the drag buttons as a mask
 
     def update(self, t_us: int, buttons: tuple[int, ...], moved: bool, displacement: int) -> str | None:
         """One report.  ``moved``: the (dead-banded) position changed with this report;
@@ -81,3 +88,26 @@ class Clutch:
     def cancel(self) -> None:
         """Forget a drag in progress (orientation set from outside, reset)."""
         self.dragging = False
+
+    @property
+    def last_motion(self) -> int:
+        """The time of the clutch drag's last motion (its rest is measured from there)."""
+        return self._t_motion
+
+    def moved_at(self, t_us: int | None) -> None:
+        """Reports without an event moved the clutch drag in progress, the last at ``t_us``
+        (None: they did not move it)."""
+        if t_us is not None and self.dragging:
+            self._t_motion = t_us
+
+    def first_button_event(self, masks: np.ndarray) -> int:
+        """Button mode: the index of the first report, of button ``masks`` (bit n-1 =
+        button n; uint64 or, past 64 buttons, Python ints), at which ``update`` begins or
+        ends a drag; ``len(masks)`` when none does."""
+        bits = self._bits
+        if masks.dtype == object:
+            held = np.array([m & bits != 0 for m in masks.tolist()], dtype=bool)
+        else:
+            held = (masks & np.uint64(bits & 0xFFFF_FFFF_FFFF_FFFF)) != 0
+        changes = np.flatnonzero(held != self.dragging)
+        return int(changes[0]) if len(changes) else len(masks)

@@ -3,13 +3,12 @@
 The flow, libinput's "accumulate per event, flush per frame"::
 
     PointerReport -> Tracker (exact integer counts; counters unwrapped)
-                  -> PositionFilter (dead band on counts, radii, 1-euro, settle)
-                  -> Clutch (drag sessions: button held, or motion after rest)
-                  -> Arcball (wrap-around, constraints, detents)  -> Orientation
+                  -> PlanarCursor: PositionFilter (dead band, radii, 1-euro, settle)
+                                   -> Clutch (drag sessions) -> Arcball  -> Orientation
+                  -> EncoderTurns (dials: each turns about its own axis)
 
-Encoders (``dial0``...) bypass the cursor: each turns the orientation about its
-own configured axis, by an angle proportional to its exact integer count since
-the session began (so turning a knob back restores the orientation exactly).
+``ConstraintArming`` says which axis set a drag that starts now is constrained
+to.  This module only runs the parts in order and publishes what changed.
 
 Rules:
 
@@ -20,50 +19,48 @@ Rules:
   or how often, ``tick`` is called (replay never ticks, the daemon every 20 ms).
 * ``feed`` never raises for any report the decoder can produce, and no NaN is
   ever published (the Arcball ignores NaN positions; quaternions stay unit).
-* Constraint axis sets: ``view`` (screen x, y, z), ``body`` (the object's own
-  axes at the start of the drag), ``world`` (``constraint.world_orientation``
-  applied to x, y, z), ``config`` (``constraint.config_axes``).  The set comes
-  from a held modifier button at the start of the drag, else from the
-  persistent toggle; within the set the nearest axis is picked at the start.
-* Losses the transport reports go through ``note_losses`` into ``status()``.
+* Losses are counted per report, from the transport's own marks on it
+  (``lost_before``: reports missing just before it; ``late``: a report counted
+  lost that arrived after all), in ``status()["lost"]``.
 
 Call order: ``Pipeline(...)``, then ``feed(report)`` for every report in order
-of arrival, ``tick(t_us)`` when time passes without reports (so that the end of
-a rested drag or a settle snap is published when it falls due, not at the next
-report), ``set_orientation``/``reset`` at any time.  ``feed_batch`` is ``feed``
-on many reports at once.
+of arrival (or ``feed_read(raws, decoder)`` for what one read of the device
+gave, or ``feed_batch(columns, t_us)`` for decoded columns), ``tick(t_us)``
+when time passes without reports (so that the end of a rested drag or a settle
+snap is published when it falls due, not at the next report),
+``set_orientation``/``reset`` at any time.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
 from arcball_hid import arcball
-from arcball_hid.pointer.clutch import BEGIN, END, Clutch
+from arcball_hid.pointer.constraints import ConstraintArming
+from arcball_hid.pointer.coords import Counts, Cursor
+from arcball_hid.pointer.cursor import PlanarCursor, sensor_frame
+from arcball_hid.pointer.encoders import EncoderTurns
 from arcball_hid.pointer.settings import PointerSettings
-from arcball_hid.pointer.coords import Counts, Cursor, SensorFrame
-from arcball_hid.pointer.filters import OneEuroFilter, PositionFilter
+from arcball_hid.pointer.tracker import Tracker, device_kind
 from arcball_hid.quaternion import IDENTITY
-from arcball_hid.reports import AxisInfo, Orientation, PointerReport
-from arcball_hid.pointer.tracker import Tracker, tablet_counts_per_radius
+from arcball_hid.reports import AxisInfo, Orientation, PointerReport, RawReport
 
-MODIFIER_SETS = ("view", "body", "world", "config")
+# A read of at least this many reports (a backlog after a stall) goes through
+# decode_batch + feed_batch: their numpy set-up costs about as much as ~20 reports
+# fed one by one, so smaller reads are cheaper row by row.
+BATCH_READ_MIN = 32
 
 
-def device_kind(tracker: Tracker) -> str:
-    """What the axes say the device is: mouse-like, counter, tablet, encoders or none."""
-    if tracker.kind == "relative":
-        return "relative"
-    if tracker.kind == "counter":
-        return "counter"
-    if tracker.kind == "absolute":
-        return "tablet"
-    return "encoders" if tracker.dials else "none"
+class ReportDecoder(Protocol):
+    """What ``feed_read`` needs of a decoder (``hidspec.decode.PointerDecoder``)."""
+
+    def decode(self, raw: RawReport) -> PointerReport | None: ...
+
+    def decode_batch(self, data: list[bytes]) -> dict[str, np.ndarray]: ...
 
 
 class Pipeline:
@@ -74,46 +71,22 @@ class Pipeline:
         self.name = name
         self.settings = settings
         self.axes = dict(axes)
-        probe = Tracker(self.axes, SensorFrame(1.0))
-        if probe.kind == "absolute" and settings.counts_per_radius == 0:
-            # A tablet: the circle inscribed in its active area, round on the surface
-            # even when its counts per millimetre differ between x and y.
-            cpr_x, cpr_y = tablet_counts_per_radius(self.axes)
-            if settings.swap_xy != (SensorFrame(1.0, rotation_deg=settings.rotation_deg).quarter_turns in (1, 3)):
-                cpr_x, cpr_y = cpr_y, cpr_x
-        else:
-            cpr_x = cpr_y = settings.radius_counts()
-        self.frame = SensorFrame(cpr_x, settings.swap_xy, settings.invert_x, settings.invert_y,
-                                 settings.rotation_deg, y_counts_per_radius=cpr_y)
+        self.kind = device_kind(self.axes)
+        self.frame = sensor_frame(self.axes, settings)
         self.tracker = Tracker(self.axes, self.frame)
         self.tracker.fill_lost = settings.fill_lost
-        self.kind = device_kind(self.tracker)
-        self.filter = PositionFilter(settings.filter, self.frame)
-        self.clutch = Clutch(settings.drag)
-        # Encoders have no drag button: a turn after rest begins a session, rest ends it.
-        self.encoder_clutch = Clutch(dataclasses.replace(settings.drag, start_counts=1), mode="clutch")
-        c = settings.constraint
         self.arcball = arcball.Arcball(orientation=orientation, wrap=settings.wrap,
-                                       detent=math.radians(c.detent_deg) or None)
-        self.world_axes = tuple(arcball.quat_rotate(c.world_orientation, e) for e in arcball.VIEW_AXES)
-        self.modifiers = tuple((s, getattr(c, f"{s}_button")) for s in MODIFIER_SETS
-                               if getattr(c, f"{s}_button"))
-        self.persistent = c.persistent
-        self.encoders = settings.encoder[:len(self.tracker.dials)]
+                                       detent=math.radians(settings.constraint.detent_deg) or None)
+        self.arming = ConstraintArming(settings.constraint)
+        self.cursor = (PlanarCursor(settings, self.tracker, self.arcball, self.arming)
+                       if self.tracker.kind is not None else None)
+        self.encoders = (EncoderTurns(settings, self.tracker.dial_totals, self.arcball.orientation)
+                         if self.tracker.dials else None)
         self._buttons: tuple[int, ...] = ()
-        self._rest = Counts(0, 0)  # where the (dead-banded) position rested: a clutch drag begins here
-        self._enc_base: tuple[int, ...] = self.tracker.dial_totals
-        self._enc_q0 = self.arcball.orientation
-        self._axis_set: str | None = None
-        self._t = 0
-        self.counters = {"reports": 0, "lost": 0, "filled": 0, "drags": 0, "encoder_turns": 0,
-                         "toggles": 0, "published": 0}
+        self._reports = 0
+        self._lost = 0
+        self._published = 0
         self._last = Orientation(t_us=0, device=name, q=self.arcball.orientation)
-        if self.tracker.kind == "absolute":
-            # A tablet's first report places the cursor; nothing to recenter.
-            self._needs_place = True
-        else:
-            self._needs_place = False
 
     # ------------------------------------------------------------ reports
 
@@ -137,154 +110,51 @@ class Pipeline:
         reordered ones (``filters``' module rules), so they do change q.
         Never raises for a report the decoder can produce.
         """
+        self._take(report)
+        return self._publish(report.t_us)
+
+    def _take(self, report: PointerReport) -> None:
+        """``feed`` without publishing."""
         t = report.t_us
         self._due(t)  # first what time alone did since the last report (tick's work)
-        self._t = t
-        self.counters["reports"] += 1
+        self._reports += 1
+        self._count_loss(report.lost_before, report.late)
         buttons = report.buttons
-        pressed = [b for b in buttons if b not in self._buttons]
+        self.arming.press([b for b in buttons if b not in self._buttons])
         self._buttons = buttons
-        toggle = self.settings.constraint.toggle_button
-        if toggle and toggle in pressed:
-            self.persistent = not self.persistent
-            self.counters["toggles"] += 1
-        moved, dial_moved = self.tracker.feed(report)
-        self.counters["filled"] = self.tracker.filled
-        if self.tracker.kind is not None:
-            self._planar(t, buttons)
-        if self.tracker.dials:
-            self._encoders(t, dial_moved)
-        return self._publish(t)
+        _, dial_moved = self.tracker.feed(report)
+        if self.cursor is not None:
+            self.cursor.feed(t, buttons)
+        if self.encoders is not None:
+            self.encoders.feed(t, self.tracker.dial_totals, dial_moved, self.arcball)
 
-    def _planar(self, t: int, buttons: tuple[int, ...]) -> None:
-        counts = self.tracker.counts()
-        if self._needs_place:
-            self._needs_place = False
-            self.filter.reset(counts, t)
-            self._rest = counts
-        held_before = self.filter.held
-        before = self.filter.raw
-        cur = self.filter.feed(counts, t)
-        held = self.filter.held
-        moved = held != held_before
-        displacement = max(abs(held.x - self._rest.x), abs(held.y - self._rest.y))
-        event = self.clutch.update(t, buttons, moved, displacement)
-        if event == BEGIN:
-            self._begin(t, buttons, before)
-            if self.clutch.mode == "button":
-                cur = self._press(before, counts, t)
-            self.arcball.drag(cur.x, cur.y)
-        elif self.arcball.dragging and event is None:
-            self.arcball.drag(cur.x, cur.y)
-        elif event == END:
-            self._end(t, before)
-        if not self.clutch.dragging and self.clutch.mode == "button":
-            self._rest = held
+    def _count_loss(self, lost_before: int, late: bool) -> None:
+        # A late report gives back the loss counted for it when its gap was seen.
+        if lost_before or late:
+            self._lost = max(0, self._lost + lost_before - (1 if late else 0))
 
-    def _armed_set(self, buttons: tuple[int, ...]) -> str | None:
-        """The axis set a drag starting with ``buttons`` held would use (None = free)."""
-        for name, button in self.modifiers:
-            if button in buttons:
-                return name
-        return self.settings.constraint.axes if self.persistent else None
+    def feed_read(self, raws: Sequence[RawReport], decoder: ReportDecoder) -> list[Orientation]:
+        """What one read of the device gave, in order: every Orientation ``feed`` would
+        return for each report the decoder makes of ``raws``, in order.
 
-    def _arm(self, axis_set: str | None, ball: arcball.Arcball | None = None) -> None:
-        """Set ``ball``'s (default: the pipeline's Arcball) constraint to ``axis_set``."""
-        ball = self.arcball if ball is None else ball
-        if axis_set == "world":
-            ball.axes = self.world_axes
-        elif axis_set == "config":
-            ball.axes = self.settings.constraint.config_axes
-        else:
-            ball.axes = axis_set  # None, "view" or "body"
-        ball.constrain = axis_set is not None
-
-    def hover_axis(self) -> tuple[float, float, float] | None:
-        """The constraint axis (view frame) a drag starting now would pick, for the paper's
-        highlighting of the nearest arc before the click; None when no constraint is armed.
-        During a drag: the drag's axis.  Changes no state (a getter: ``status`` calls it)."""
-        ball = self.arcball
-        if ball.dragging:
-            return ball.axis
-        axis_set = self._armed_set(self._buttons)
-        if axis_set is None:
-            return None
-        # A probe armed as the drag would arm the real one (same circle, wrap and orientation).
-        probe = arcball.Arcball(ball.center, ball.radius, ball.orientation, wrap=ball.wrap)
-        self._arm(axis_set, probe)
-        start = self.frame.to_cursor(self._rest if self.clutch.mode == "clutch" else self.filter.raw)
-        index = probe.nearest(start.x, start.y)
-        axes = probe.current_axes()
-        return None if index is None or axes is None else axes[index]
-
-    def _begin(self, t: int, buttons: tuple[int, ...], before: Counts) -> None:
-        axis_set = self._armed_set(buttons)
-        self._axis_set = axis_set
-        self._arm(axis_set)
-        if self.clutch.mode == "clutch":
-            start = self.frame.to_cursor(self._rest)  # the motion that began the drag counts
-        else:
-            # Motion reported with the button down belongs to the drag: it starts
-            # exactly where the counts were before this report, not where the
-            # filter lags (so a drag back to its start point restores exactly).
-            start = self.frame.to_cursor(before)
-        self.arcball.begin(start.x, start.y)
-        self.counters["drags"] += 1
-
-    def _press(self, before: Counts, counts: Counts, t: int) -> Cursor:
-        """The filter at a button press: it starts where the drag starts, and the
-        press report's counts go through the dead band (so jitter at the press
-        turns nothing), or, if they left it, are taken exactly."""
-        self.filter.reset(before, t)
-        cur = self.filter.feed(counts, t)
-        if self.filter.held != before:
-            cur = self.filter.reset(counts, t)
-        return cur
-
-    def _end(self, t: int, before: Counts | None = None) -> None:
-        if before is not None and self.clutch.mode == "button":
-            # The release ends the drag exactly where the counts were before this
-            # report (its motion happened with the button up), not where the filter lags.
-            exact = self.frame.to_cursor(before)
-            self.arcball.drag(exact.x, exact.y)
-            self.filter.reset(self.filter.raw, t)
-        self.arcball.end()
-        self._axis_set = None
-        if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
-            self.tracker.recenter()
-            # Ended by a report (before given) or by a tick, whose time is no report's.
-            self.filter.reset(Counts(0, 0), t, at_report=before is not None)
-        self._rest = self.filter.held
-
-    def _encoders(self, t: int, dial_moved: bool) -> None:
-        totals = self.tracker.dial_totals
-        displacement = max((abs(a - b) for a, b in zip(totals, self._enc_base)), default=0)
-        event = self.encoder_clutch.update(t, (), dial_moved, displacement)
-        if event == BEGIN:
-            self._enc_q0 = self.arcball.orientation
-            self.counters["encoder_turns"] += 1
-        if self.encoder_clutch.dragging and dial_moved:
-            self.arcball.set_orientation(self._encoder_orientation(totals))
-        elif event == END:
-            self._enc_base = totals
-            self._enc_q0 = self.arcball.orientation
-
-    def _encoder_orientation(self, totals: tuple[int, ...]) -> tuple[float, float, float, float]:
-        q0 = self._enc_q0
-        q = q0
-        detent = math.radians(self.settings.constraint.detent_deg)
-        for enc, total, base in zip(self.encoders, totals, self._enc_base):
-            steps = total - base
-            if not steps:
+        A read of ``BATCH_READ_MIN`` reports or more without losses goes through
+        ``decoder.decode_batch`` and ``feed_batch`` (the same orientations, bit for
+        bit, at a fraction of the cost); the others report by report.
+        """
+        out: list[Orientation] = []
+        if len(raws) >= BATCH_READ_MIN and not any(raw.lost_before or raw.late for raw in raws):
+            columns = decoder.decode_batch([raw.data for raw in raws])
+            self.feed_batch(columns, np.fromiter((raw.t_us for raw in raws), np.int64, len(raws)), published=out)
+            return out
+        for raw in raws:
+            report = decoder.decode(raw)
+            if report is None:
+                self._count_loss(raw.lost_before, raw.late)  # the gap happened all the same
                 continue
-            angle = math.radians(enc.degrees_per_turn) * steps / enc.counts_per_turn
-            if enc.invert:
-                angle = -angle
-            if detent:
-                angle = round(angle / detent) * detent
-            axis = enc.axis if enc.frame == "view" else arcball.quat_rotate(q0, enc.axis)
-            q = arcball.quat_mul(arcball.quat_from_axis_angle(axis, angle), q)
-        return arcball.quat_normalize(q)
+            o = self.feed(report)
+            if o is not None:
+                out.append(o)
+        return out
 
     # ------------------------------------------------------------ time and commands
 
@@ -295,36 +165,21 @@ class Pipeline:
         ``feed`` does the same work first, at each report's time, so ticks decide only
         how soon such a change is published, never what it is.
         """
-        self._t = t_us
         self._due(t_us)
         return self._publish(t_us)
 
     def _due(self, t: int) -> None:
         """What time alone does by ``t``, each step as of the time it fell due (not ``t``):
         so one call at the next report leaves exactly what ticks every few ms would."""
-        if self.tracker.dials:
-            end = self.encoder_clutch.rest_end()
+        enc = self.encoders
+        if enc is not None:
+            end = enc.rest_end()
             if end is not None and end <= t:
-                self._due_planar(end)  # what the cursor did before the knobs' rest ended
-                self.encoder_clutch.tick(end)
-                self._enc_base = self.tracker.dial_totals
-                self._enc_q0 = self.arcball.orientation
-        self._due_planar(t)
-
-    def _due_planar(self, t: int) -> None:
-        if self.tracker.kind is None:
-            return
-        end = self.clutch.rest_end()
-        if end is not None and end <= t:
-            self._settle(end)  # a settle snap due before the drag's end belongs to the drag
-            self.clutch.tick(end)
-            self._end(end)
-        self._settle(t)
-
-    def _settle(self, t: int) -> None:
-        cur = self.filter.tick(t)
-        if cur is not None and self.arcball.dragging:
-            self.arcball.drag(cur.x, cur.y)
+                if self.cursor is not None:
+                    self.cursor.due(end)  # what the cursor did before the knobs' rest ended
+                enc.end_rest(end, self.tracker.dial_totals, self.arcball.orientation)
+        if self.cursor is not None:
+            self.cursor.due(t)
 
     def set_orientation(self, q: tuple[float, float, float, float], t_us: int) -> Orientation:
         """Jump to ``q`` (renormalized; raises ArcballError for a zero or non-finite q).
@@ -332,47 +187,59 @@ class Pipeline:
         arcball.quat_normalize(q)  # raises before anything changes
         self._due(t_us)
         self.arcball.set_orientation(q)
-        self._enc_base = self.tracker.dial_totals
-        self._enc_q0 = self.arcball.orientation
-        self._t = t_us
+        if self.encoders is not None:
+            self.encoders.rebase(self.tracker.dial_totals, self.arcball.orientation)
         return self._publish(t_us, force=True)
 
     def reset(self, t_us: int) -> Orientation:
         """Back to the identity: ends any drag and puts the cursor at the center."""
         if self.arcball.dragging:
             self.arcball.end()
-        self.clutch.cancel()
-        self.encoder_clutch.cancel()
-        self.tracker.recenter()
-        counts = self.tracker.counts()
-        self.filter.reset(counts, t_us, at_report=False)
-        self._rest = counts
+        if self.encoders is not None:
+            self.encoders.cancel()
+        if self.cursor is not None:
+            self.cursor.reset(t_us)
         return self.set_orientation(IDENTITY, t_us)
 
-    def note_losses(self, n: int) -> None:
-        """The transport lost ``n`` more reports (sequence gaps); counted in ``status()``.
+    # ------------------------------------------------------------ what it shows
 
-        A negative ``n`` gives losses back (a reordered frame arrived late after
-        all), so a caller may pass the change of its transport's ``lost`` counter.
-        Estimating the motion of lost reports (``fill_lost``) goes by the reports'
-        own ``lost_before`` and ``late`` instead (see ``Tracker.feed``): the
-        estimate lands on the report right after the gap, and a report that turns
-        up late replaces its estimate, where a count per read could do neither.
-        """
-        if n == 0:
-            return
-        self.counters["lost"] = max(0, self.counters["lost"] + n)
+    @property
+    def persistent(self) -> bool:
+        """The persistent constraint is on (``constraint.toggle_button`` flips it)."""
+        return self.arming.persistent
+
+    @property
+    def filter(self):
+        """The cursor's PositionFilter (None without a planar pair)."""
+        return None if self.cursor is None else self.cursor.filter
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Reports taken, losses the transport marked (and ``filled``: estimated), drags
+        and encoder sessions begun, constraint toggles, orientations published."""
+        return {"reports": self._reports, "lost": self._lost, "filled": self.tracker.filled,
+                "drags": 0 if self.cursor is None else self.cursor.drags,
+                "encoder_turns": 0 if self.encoders is None else self.encoders.turns,
+                "toggles": self.arming.toggles, "published": self._published}
+
+    def hover_axis(self) -> tuple[float, float, float] | None:
+        """The constraint axis (view frame) a drag starting now would pick, for the paper's
+        highlighting of the nearest arc before the click; None when no constraint is armed.
+        During a drag: the drag's axis.  Changes no state (a getter: ``status`` calls it)."""
+        if self.cursor is None:
+            return self.arming.hover_axis(self.arcball, self._buttons, Cursor(0.0, 0.0))
+        return self.cursor.hover_axis(self._buttons)
 
     def status(self) -> dict[str, Any]:
         """A JSON-able summary for the daemon's ``status`` command."""
-        cur = self.filter.out
+        cur = Cursor(0.0, 0.0) if self.cursor is None else self.cursor.filter.out
         return {
             "device": self.name,
             "kind": self.kind,
             "counts_per_radius": self.frame.counts_per_radius,
             "dragging": self.arcball.dragging,
-            "constraint": self._axis_set,
-            "persistent_constraint": self.persistent,
+            "constraint": None if self.cursor is None else self.cursor.axis_set,
+            "persistent_constraint": self.arming.persistent,
             "hover_axis": None if (axis := self.hover_axis()) is None else list(axis),
             "cursor": [cur.x, cur.y],
             "counts": list(self.tracker.counts()),
@@ -381,7 +248,7 @@ class Pipeline:
             **self.counters,
         }
 
-    # ------------------------------------------------------------ batches (replay, the daemon's backlogs)
+    # ------------------------------------------------------------ many reports at once
 
     def feed_batch(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray,
                    published: list[Orientation] | None = None) -> np.ndarray:
@@ -392,24 +259,18 @@ class Pipeline:
         button n) and one int column per axis.  The result and the pipeline's
         state afterwards are exactly (bit for bit) those of feeding the rows one
         by one (the last Orientation carries the time of the batch's last row).
-
-        How: the integer sums and the sensor frame are vectorized (numpy
-        cumsums); the dead band, settle rule, 1-euro filter and clutch, each
-        step depending on the last, run as one tight loop with the state in
-        plain locals (handed to ``_batch_event`` as a tuple, in
-        ``_batch_state``'s order, when a drag begins or ends), which only notes
-        the cursor of each row; the Arcball then turns each drag session's
-        cursors into orientations at once (``Arcball.drag_batch``, bit-identical
-        to ``drag``), and the rows between sessions keep the orientation the
-        last session ended with.  Encoder boxes and pending loss estimates go
-        row by row through ``feed``.
-
         With ``published`` (a list), every Orientation that ``feed`` would have
-        returned row by row is appended to it, equal and in the same order: the
-        daemon's path for a read of many reports (the backlog after a stall).
-        The Arcball then drags row by row (``drag``: each row's arc and axis are
-        what a subscriber is sent), and only the filter and clutch loop is
-        shared with the batch path: 4.8 instead of 9.7 us a report at 150 a read.
+        returned row by row is appended to it, equal and in the same order.
+
+        How, as ``Arcball.drag_batch`` does it: the integer sums are vectorized
+        (``Tracker.totals_after``), then the rows go in runs between clutch
+        events.  A run goes through the cursor's batch form
+        (``PlanarCursor.feed_run``: the filter's ``feed_many``) and, while a drag
+        is in progress, ``Arcball.drag_batch`` (or ``drag`` per row, with
+        ``published``, for each row's arc); a row with a clutch event (a button
+        that begins or ends a drag, a clutch drag's rest, a tablet's first
+        report) goes through ``feed`` itself.  Encoder boxes and pending loss
+        estimates go row by row through ``feed``.
         """
         t_us = np.asarray(t_us, dtype=np.int64)
         n = len(t_us)
@@ -418,224 +279,17 @@ class Pipeline:
             return out
         valid = np.asarray(columns.get("valid", np.ones(n, dtype=bool)), dtype=bool)
         masks = columns.get("buttons")
-        if self.tracker.dials or self.tracker.kind is None or self.tracker._pending_lost:
-            masks = [0] * n if masks is None else np.asarray(masks).astype(np.uint64).tolist()
+        masks = np.zeros(n, dtype=np.uint64) if masks is None else np.asarray(masks)
+        if masks.dtype != object:
+            masks = masks.astype(np.uint64)
+        if self.encoders is not None or self.cursor is None or self.tracker.estimating:
             return self._feed_rows(columns, t_us, valid, masks, out, published)
         rows = np.flatnonzero(valid)
         m = len(rows)
-        fx, fy = self.tracker.fields
-        totals0 = (self.tracker.x.total, self.tracker.y.total)  # before the first row
-        tx = self.tracker.x.add_batch(np.asarray(columns[fx])[rows])
-        ty = self.tracker.y.add_batch(np.asarray(columns[fy])[rows])
-        cxs, cys = self.frame.orient_batch(tx, ty)
-        cxs, cys = cxs.tolist(), cys.tolist()
-        times = t_us[rows].tolist()
-        masks = [0] * m if masks is None else np.asarray(masks)[rows].astype(np.uint64).tolist()
-        self.counters["reports"] += m
-
-        filt, clutch, frame, euro = self.filter, self.clutch, self.frame, self.filter.euro
-        toggle = self.settings.constraint.toggle_button
-        toggle_bit = 1 << (toggle - 1) if toggle else 0
-        button_mode = clutch.mode == "button"
-        drag_bits = sum(1 << (b - 1) for b in clutch.buttons if b > 0)
-        rest_us, start_counts = clutch.rest_us, clutch.start_counts
-        band_w, follow, settle, enabled = filt.band.band, filt.band.follow_us, filt.settle_us, self.settings.filter.enabled
-        still_at_change = settle <= 0  # "t - t_raw >= settle" on a row whose counts changed (t_raw = t)
-        two_pi = 2.0 * math.pi
-        mincut = beta = two_pi_dcut = 0.0
-        if enabled:
-            mincut, beta = euro.min_cutoff_hz, euro.beta
-            two_pi_dcut = two_pi * euro.d_cutoff_hz  # (two_pi * dcut) * dt: the scalar filter's order
-        scale, y_scale = float(frame.counts_per_radius), float(frame.y_counts_per_radius)
-        rotate = frame.quarter_turns is None
-        ca = sa = 0.0
-        if rotate:
-            angle = math.radians(frame.rotation_deg)
-            ca, sa = math.cos(angle), math.sin(angle)
-        hypot = math.hypot
-        last_step = 0  # the 1-euro's last time step (us); dt (s) and its speed alpha ad go with it
-        dt = ad = 0.0
-        tuples: dict[int, tuple[int, ...]] = {}
-        place = self._needs_place
-        buttons = self._buttons
-        prev_mask = sum(1 << (b - 1) for b in buttons)
-        q_rows = out[rows] if m < n else out  # the valid rows' orientations, filled run by run
-        per_row = published is not None
-        if per_row:
-            # Row by row: each row's orientation (into q_list) and what feed would publish.
-            ball, publish = self.arcball, self._publish
-            q_list: list[arcball.Quat] = [ball.orientation] * m
-
-            def emit(k: int, t: int) -> None:
-                q_list[k] = ball.orientation
-                o = publish(t)
-                if o is not None:
-                    published.append(o)
-        cur_x = [0.0] * m  # the cursor of each row of a drag session
-        cur_y = [0.0] * m
-        run = 0  # first row of the run in progress: a drag session, or rows between sessions
-
-        (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_state()
-        k = -1
-        for t, mask, cx, cy in zip(times, masks, cxs, cys):
-            k += 1
-            # ---- Pipeline._due, inlined: what fell due before this report, as of when it did
-            if dragging and not button_mode and t - t_motion >= rest_us:
-                # A rested clutch drag: the rows before close its run; the scalar _due ends it.
-                if k > run and not per_row:
-                    q_rows[run:k] = self._drags(cur_x[run:k], cur_y[run:k])
-                run = k
-                (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_event(
-                    "due", t, buttons, Counts(rx, ry), Counts(rx, ry),
-                    (int(tx[k - 1]), int(ty[k - 1])) if k else totals0,
-                    (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
-            elif not snapped:
-                # PositionFilter.tick, inlined (a drag's Arcball sees this row's cursor anyway)
-                if t - t_raw >= settle:
-                    if hx != rx or hy != ry:
-                        bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
-                        hx, hy = rx, ry
-                        t_held = t_raw + settle
-                        gx = hx / scale
-                        gy = hy / y_scale
-                        if rotate:
-                            gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
-                    if enabled:
-                        et, ex, ey, edx, edy = t_rep, gx, gy, 0.0, 0.0
-                    ocx, ocy = gx, gy
-                    snapped = True
-                elif t - t_held >= settle:
-                    if enabled:
-                        et, ex, ey, edx, edy = t_rep, gx, gy, 0.0, 0.0
-                    ocx, ocy = gx, gy
-                    snapped = hx == rx and hy == ry
-            if mask != prev_mask:
-                buttons = tuples.get(mask)
-                if buttons is None:
-                    buttons = tuples[mask] = tuple(b + 1 for b in range(mask.bit_length()) if mask >> b & 1)
-                if toggle_bit and mask & toggle_bit and not prev_mask & toggle_bit:
-                    self.persistent = not self.persistent
-                    self.counters["toggles"] += 1
-                prev_mask = mask
-            cx -= ox
-            cy -= oy
-            if place and self._needs_place:
-                (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_event(
-                    "place", t, buttons, Counts(cx, cy), Counts(cx, cy), (0, 0),
-                    (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
-            # ---- PositionFilter.feed, inlined (same operations in the same order)
-            before_x, before_y = rx, ry
-            moved = False  # the held (dead-banded) position changed: what the clutch calls motion
-            if cx != rx or cy != ry:
-                rx, ry = cx, cy
-                t_raw = t
-                still = still_at_change
-            else:
-                still = t - t_raw >= settle
-            if t > t_rep:
-                t_rep = t
-            d = rx - bx
-            if d:
-                if d > 0:
-                    if (bsx == 1 and t - btx < follow) or d > band_w:
-                        bx, bsx, btx = rx, 1, t
-                elif (bsx == -1 and t - btx < follow) or -d > band_w:
-                    bx, bsx, btx = rx, -1, t
-            d = ry - by
-            if d:
-                if d > 0:
-                    if (bsy == 1 and t - bty < follow) or d > band_w:
-                        by, bsy, bty = ry, 1, t
-                elif (bsy == -1 and t - bty < follow) or -d > band_w:
-                    by, bsy, bty = ry, -1, t
-            if still and (bx != rx or by != ry):
-                bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
-            if bx != hx or by != hy:
-                hx, hy = bx, by
-                t_held = t
-                moved = True
-                gx = hx / scale  # frame.to_cursor(held): int / float converts the int exactly as float() does
-                gy = hy / y_scale
-                if rotate:
-                    gx, gy = ca * gx - sa * gy, sa * gx + ca * gy
-            if not enabled or (still and hx == rx and hy == ry) or t - t_held >= settle:
-                if enabled and (not snapped or ocx != gx or ocy != gy):
-                    et, ex, ey, edx, edy = t, gx, gy, 0.0, 0.0
-                ocx, ocy = gx, gy
-                snapped = hx == rx and hy == ry
-            else:
-                # OneEuroFilter.filter, inlined
-                snapped = False
-                step = t - et
-                if step > 0:
-                    if step != last_step:  # steady report rates repeat the same few steps
-                        last_step = step
-                        dt = step * 1e-6
-                        ad = 1.0 / (1.0 + 1.0 / (two_pi_dcut * dt))
-                    et = t
-                    edx += ad * ((gx - ex) / dt - edx)
-                    edy += ad * ((gy - ey) / dt - edy)
-                    a = 1.0 / (1.0 + 1.0 / (two_pi * (mincut + beta * hypot(edx, edy)) * dt))
-                    ex += a * (gx - ex)
-                    ey += a * (gy - ey)
-                ocx, ocy = ex, ey
-            # ---- Clutch.update, inlined
-            if button_mode:
-                if mask & drag_bits:
-                    event = None if dragging else BEGIN
-                elif dragging:
-                    event = END
-                else:
-                    rest_x, rest_y = hx, hy
-                    if per_row:
-                        emit(k, t)
-                    continue
-            elif dragging:
-                event = None  # a rested drag ended above, before this row
-                if moved:
-                    t_motion = t
-            elif max(abs(hx - rest_x), abs(hy - rest_y)) >= start_counts:
-                event = BEGIN
-                t_motion = t
-            else:
-                if per_row:
-                    emit(k, t)
-                continue
-            if event is not None:
-                # The rows before this one close their run; this row begins the next.
-                if k > run and not per_row:
-                    q_rows[run:k] = (self._drags(cur_x[run:k], cur_y[run:k]) if dragging
-                                     else self.arcball.orientation)
-                run = k
-                dragging = event == BEGIN
-                (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                 et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep, ox, oy) = self._batch_event(
-                    event, t, buttons, Counts(before_x, before_y), Counts(cx, cy), (int(tx[k]), int(ty[k])),
-                    (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                     et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
-                if not dragging:
-                    if per_row:
-                        emit(k, t)
-                    continue
-            if per_row:
-                ball.drag(ocx, ocy)
-                emit(k, t)
-                continue
-            cur_x[k] = ocx
-            cur_y[k] = ocy
-        if per_row:
-            if m:
-                q_rows[:] = q_list
-        elif m > run:
-            q_rows[run:m] = self._drags(cur_x[run:m], cur_y[run:m]) if dragging else self.arcball.orientation
-        self._set_batch_state((rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, gx, gy, ocx, ocy, t_raw, t_held, snapped,
-                               et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep))
-        self._buttons = buttons
+        q_rows = out[rows] if m < n else out  # the valid rows' orientations
+        if m:
+            self._feed_runs(columns, t_us[rows], masks[rows] if m < n else masks, rows if m < n else None,
+                            q_rows, published)
         if m < n:
             out[rows] = q_rows
             # Rows that decoded to nothing keep the orientation of the row before.
@@ -644,83 +298,113 @@ class Pipeline:
             carry = ~valid & (idx >= 0)
             out[carry] = out[idx[carry]]
             out[idx < 0] = self._last.q
-        if m and not per_row:
-            self._publish(times[-1])
+        if m and published is None:
+            self._publish(int(t_us[rows[-1]]))
         return out
 
-    def _drags(self, xs: list[float], ys: list[float]) -> np.ndarray:
-        """The orientations of a drag session's cursors (Arcball.drag_batch, bit-identical to drag)."""
-        return self.arcball.drag_batch(np.array([xs, ys]).T)
+    def _feed_runs(self, columns: Mapping[str, np.ndarray], times: np.ndarray, masks: np.ndarray,
+                   rows: np.ndarray | None, q_rows: np.ndarray, published: list[Orientation] | None) -> None:
+        """``feed_batch`` on its valid rows (``rows``: their indexes in ``columns``, None = all)."""
+        tracker, cursor, ball, arming = self.tracker, self.cursor, self.arcball, self.arming
+        fx, fy = tracker.fields
+        xcol, ycol = np.asarray(columns[fx]), np.asarray(columns[fy])
+        if rows is not None:
+            xcol, ycol = xcol[rows], ycol[rows]
+        xcol, ycol = xcol.astype(np.int64), ycol.astype(np.int64)
+        sx, sy = self.frame.orient_batch(*tracker.totals_after(xcol, ycol))  # sphere-frame totals per row
+        tlist = times.tolist()
+        m = len(tlist)
+        mask_list: list[int] | None = None
+        tuples: dict[int, tuple[int, ...]] = {}
 
-    # feed_batch's loop state, as a tuple (this order) at the events that call the scalar methods:
-    # raw x, y; dead band x, y, sx, sy, tx, ty; held x, y; held's cursor x, y; filter output x, y;
-    # filter _t_raw, _t_held, _snapped; 1-euro _t, _x, _y, _dx, _dy; clutch dragging, _t_motion;
-    # _rest x, y; filter _t_report; and (loaded only) the tracker origin in the sphere frame.
+        def buttons_of(k: int) -> tuple[int, ...]:
+            nonlocal mask_list
+            if mask_list is None:
+                mask_list = masks.tolist()
+            mask = int(mask_list[k])
+            b = tuples.get(mask)
+            if b is None:
+                b = tuples[mask] = tuple(i + 1 for i in range(mask.bit_length()) if mask >> i & 1)
+            return b
 
-    def _batch_state(self) -> tuple:
-        """The pipeline's filter, clutch and rest state as feed_batch's loop tuple."""
-        filt, band, euro, clutch = self.filter, self.filter.band, self.filter.euro, self.clutch
-        euro_state = ((euro._t, euro._x, euro._y, euro._dx, euro._dy) if isinstance(euro, OneEuroFilter)
-                      else (0, 0.0, 0.0, 0.0, 0.0))
-        origin = self.frame.orient(Counts(self.tracker.origin_x, self.tracker.origin_y))
-        return (*filt.raw, band.x, band.y, band.sx, band.sy, band.tx, band.ty, *filt.held,
-                *self.frame.to_cursor(filt.held), *filt.out, filt._t_raw, filt._t_held, filt._snapped,
-                *euro_state, clutch.dragging, clutch._t_motion, *self._rest, filt._t_report, *origin)
-
-    def _set_batch_state(self, state: tuple) -> None:
-        """Write feed_batch's loop tuple (without the origin) back into the pipeline's parts."""
-        (rx, ry, bx, by, bsx, bsy, btx, bty, hx, hy, _gx, _gy, ocx, ocy, t_raw, t_held, snapped,
-         et, ex, ey, edx, edy, dragging, t_motion, rest_x, rest_y, t_rep) = state
-        filt, band, euro, clutch = self.filter, self.filter.band, self.filter.euro, self.clutch
-        filt.raw = Counts(rx, ry)
-        band.x, band.y, band.sx, band.sy, band.tx, band.ty = bx, by, bsx, bsy, btx, bty
-        filt.held = Counts(hx, hy)
-        filt.out = Cursor(ocx, ocy)
-        filt._t_raw, filt._t_held, filt._snapped = t_raw, t_held, snapped
-        if isinstance(euro, OneEuroFilter):
-            euro._t, euro._x, euro._y, euro._dx, euro._dy = et, ex, ey, edx, edy
-        clutch.dragging, clutch._t_motion = dragging, t_motion
-        self._rest = Counts(rest_x, rest_y)
-        filt._t_report = t_rep
-
-    def _batch_event(self, event: str, t: int, buttons: tuple[int, ...], before: Counts, counts: Counts,
-                     totals: tuple[int, int], state: tuple) -> tuple:
-        """A tablet's first report ("place"), a drag's BEGIN or END, or the end of a rested
-        clutch drag that fell due before the row ("due"), at row time ``t`` of feed_batch:
-        the loop state goes into the parts, the scalar methods do what ``feed`` does, and the
-        new loop state comes back.  ``totals``: the tracker's totals at which a return to
-        the center puts the origin (this row's, or the row before's for "due")."""
-        self._set_batch_state(state)
-        if event == "place":
-            self._needs_place = False
-            self.filter.reset(counts, t)
-            self._rest = counts
-        elif event == "due":
-            self._due(t)
-            if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
-                # recenter() took the batch's final totals: the center is the last row's.
-                self.tracker.origin_x, self.tracker.origin_y = totals
-        elif event == BEGIN:
-            self._begin(t, buttons, before)
-            if self.clutch.mode == "button":
-                self._press(before, counts, t)
-        else:
-            self._end(t, before)
-            if self.settings.drag.return_to_center and self.tracker.kind != "absolute":
-                # recenter() took the batch's final totals: the center is this row's.
-                self.tracker.origin_x, self.tracker.origin_y = totals
-        return self._batch_state()
+        prev_mask = sum(1 << (b - 1) for b in self._buttons)
+        committed = 0  # rows the tracker has taken
+        k = 0
+        while k < m:
+            if cursor.needs_place or (cursor.button_mode and cursor.first_button_event(masks[k:k + 1]) == 0):
+                # A row with a clutch event: through feed itself (the tracker takes it there).
+                tracker.add_batch(xcol[committed:k], ycol[committed:k])
+                report = PointerReport(t_us=tlist[k], buttons=buttons_of(k), **{fx: int(xcol[k]), fy: int(ycol[k])})
+                self._take(report)
+                committed = k + 1
+                q_rows[k] = ball.orientation
+                if published is not None:
+                    o = self._publish(tlist[k])
+                    if o is not None:
+                        published.append(o)
+                prev_mask = int(masks[k])
+                k += 1
+                continue
+            stop = k + cursor.first_button_event(masks[k:]) if cursor.button_mode else m
+            ox, oy = tracker.origin()
+            dragging = ball.dragging
+            cur_x, cur_y, began = cursor.feed_run((sx[k:stop] - ox).tolist(), (sy[k:stop] - oy).tolist(),
+                                                  tlist[k:stop])
+            fed = len(cur_x)
+            if fed:
+                arming.press_many(masks[k:k + fed], prev_mask)
+                prev_mask = int(masks[k + fed - 1])
+                self._buttons = buttons_of(k + fed - 1)
+                self._reports += fed
+            last = k + fed - 1
+            if began:
+                # The run's last row begins a clutch drag; the rows before keep the orientation.
+                q_rows[k:last] = ball.orientation
+                cursor.begin_run_drag(tlist[last], self._buttons, Cursor(cur_x[-1], cur_y[-1]))
+                q_rows[last] = ball.orientation
+                if published is not None:
+                    o = self._publish(tlist[last])
+                    if o is not None:
+                        published.append(o)
+            elif not dragging:
+                q_rows[k:k + fed] = ball.orientation
+            elif published is None:
+                q_rows[k:k + fed] = ball.drag_batch(np.array([cur_x, cur_y]).T)
+            else:
+                drag, publish = ball.drag, self._publish
+                for i, (x, y) in enumerate(zip(cur_x, cur_y), k):
+                    drag(x, y)
+                    q_rows[i] = ball.orientation
+                    o = publish(tlist[i])
+                    if o is not None:
+                        published.append(o)
+            k += fed
+            if k < m and not began and not cursor.button_mode:
+                # A clutch drag rested before row k: feed ends it (and takes the row).
+                tracker.add_batch(xcol[committed:k], ycol[committed:k])
+                report = PointerReport(t_us=tlist[k], buttons=buttons_of(k), **{fx: int(xcol[k]), fy: int(ycol[k])})
+                self._take(report)
+                committed = k + 1
+                q_rows[k] = ball.orientation
+                if published is not None:
+                    o = self._publish(tlist[k])
+                    if o is not None:
+                        published.append(o)
+                prev_mask = int(masks[k])
+                k += 1
+        tracker.add_batch(xcol[committed:], ycol[committed:])
 
     def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
-                   masks: list[int], out: np.ndarray, published: list[Orientation] | None = None) -> np.ndarray:
-        """``feed_batch`` by way of ``feed`` (encoders, detents, pending loss estimates)."""
+                   masks: np.ndarray, out: np.ndarray, published: list[Orientation] | None = None) -> np.ndarray:
+        """``feed_batch`` by way of ``feed`` (encoders, pending loss estimates)."""
         names = [name for name in ("dx", "dy", "x", "y") if name in columns and name in self.axes]
         dials = [f"dial{i}" for i in range(len(self.tracker.dials))]
         cols = {name: np.asarray(columns[name]).tolist() for name in names + dials}
         times = t_us.tolist()
+        mask_list = masks.tolist()
         for i in range(len(times)):
             if valid[i]:
-                mask = masks[i]
+                mask = int(mask_list[i])
                 buttons = tuple(b + 1 for b in range(mask.bit_length()) if mask >> b & 1)
                 kw = {name: cols[name][i] for name in names}
                 if dials:
@@ -736,12 +420,12 @@ class Pipeline:
     def _publish(self, t: int, force: bool = False) -> Orientation | None:
         ball = self.arcball
         q = ball.orientation
-        dragging = ball.dragging or self.encoder_clutch.dragging
+        dragging = ball.dragging or (self.encoders is not None and self.encoders.turning)
         arc = ball.arc
         axis = ball.axis
         last = self._last
         if not force and q == last.q and dragging == last.dragging and arc == last.arc and axis == last.axis:
             return None
         self._last = Orientation(t_us=t, device=self.name, q=q, dragging=dragging, arc=arc, axis=axis)
-        self.counters["published"] += 1
+        self._published += 1
         return self._last

@@ -32,15 +32,50 @@ import numpy as np
 from arcball_hid.pointer.coords import Counts, SensorFrame
 from arcball_hid.reports import AxisInfo, PointerReport
 
-PLANAR_KINDS = ("relative", "counter", "absolute")
+# The kinds of device, one vocabulary everywhere (``Tracker.kind``, ``Pipeline.kind``,
+# the ``status`` command, the docs): the three planar kinds, then devices without a
+# planar pair.
+RELATIVE = "relative"  # REL_X/REL_Y deltas (mice, trackballs)
+COUNTER = "counter"  # absolute counters with the HID Wrap flag
+ABSOLUTE = "absolute"  # the value is the position (tablets)
+ENCODERS = "encoders"  # dials only (an encoder box)
+NONE = "none"  # nothing the pointer stage uses
 ESTIMATES_KEPT = 64  # the serial framing's reorder window: no report comes later than that
 
 
 def axis_kind(info: AxisInfo) -> str:
     """``relative``, ``counter`` (absolute with Wrap) or ``absolute``."""
     if info.relative:
-        return "relative"
-    return "counter" if info.wrap else "absolute"
+        return RELATIVE
+    return COUNTER if info.wrap else ABSOLUTE
+
+
+def planar_fields(axes: Mapping[str, AxisInfo]) -> tuple[str, str] | None:
+    """The PointerReport fields the cursor comes from: ``("dx", "dy")``, ``("x", "y")`` or None."""
+    if "dx" in axes and "dy" in axes:
+        return ("dx", "dy")
+    if "x" in axes and "y" in axes:
+        return ("x", "y")
+    return None
+
+
+def axes_kind(axes: Mapping[str, AxisInfo]) -> str | None:
+    """The planar pair's kind (``Tracker.kind``), None without one."""
+    fields = planar_fields(axes)
+    if fields is None:
+        return None
+    kx, ky = (AxisAccumulator(axes[name]).kind for name in fields)
+    # A quirky descriptor may mix kinds; each axis still accumulates by its own
+    # rule, and the pair is handled as relative (it can be recentered).
+    return kx if kx == ky else RELATIVE
+
+
+def device_kind(axes: Mapping[str, AxisInfo]) -> str:
+    """What the axes say the device is: one of the planar kinds, ``encoders`` or ``none``."""
+    kind = axes_kind(axes)
+    if kind is not None:
+        return kind
+    return ENCODERS if _dial_names(axes) else NONE
 
 
 def wrap_delta(value: int, last: int, span: int) -> int:
@@ -62,18 +97,18 @@ class AxisAccumulator:
     def __init__(self, info: AxisInfo) -> None:
         self.kind = axis_kind(info)
         self.span = info.logical_max - info.logical_min + 1
-        if self.kind == "counter" and self.span < 2:
-            self.kind = "absolute"  # a "counter" with no range to wrap in: take its values as they are
+        if self.kind == COUNTER and self.span < 2:
+            self.kind = ABSOLUTE  # a "counter" with no range to wrap in: take its values as they are
         self.mid = (info.logical_min + info.logical_max) // 2
         self.last: int | None = None
         self.total = 0
 
     def add(self, value: int) -> int:
         """Take one reported value; returns the change of ``total`` (an int)."""
-        if self.kind == "relative":
+        if self.kind == RELATIVE:
             self.total += value
             return value
-        if self.kind == "counter":
+        if self.kind == COUNTER:
             if self.last is None:  # the first value is the reference: no motion yet
                 self.last = value
                 return 0
@@ -85,26 +120,30 @@ class AxisAccumulator:
         self.total = value - self.mid
         return step
 
-    def add_batch(self, values: np.ndarray) -> np.ndarray:
-        """Totals after each of ``values`` (int64), exactly as ``add`` one by one."""
+    def totals_after(self, values: np.ndarray) -> np.ndarray:
+        """Totals after each of ``values`` (int64), exactly as ``add`` one by one would
+        leave them; changes nothing (``add_batch`` takes them)."""
         values = values.astype(np.int64)
-        if self.kind == "relative":
-            out = self.total + np.cumsum(values)
-        elif self.kind == "counter":
+        if self.kind == RELATIVE:
+            return self.total + np.cumsum(values)
+        if self.kind == COUNTER:
+            if not len(values):
+                return values
             prev = np.empty_like(values)
-            if self.last is None:
-                prev[0] = values[0]
-            else:
-                prev[0] = self.last
+            prev[0] = values[0] if self.last is None else self.last
             prev[1:] = values[:-1]
             half = self.span // 2
             steps = (values - prev + half) % self.span - half
-            out = self.total + np.cumsum(steps)
-            self.last = int(values[-1]) if len(values) else self.last
-        else:
-            out = values - self.mid
+            return self.total + np.cumsum(steps)
+        return values - self.mid
+
+    def add_batch(self, values: np.ndarray) -> np.ndarray:
+        """``add`` on each of ``values`` (int64): the totals after each."""
+        out = self.totals_after(values)
         if len(out):
             self.total = int(out[-1])
+            if self.kind == COUNTER:
+                self.last = int(values[-1])
         return out
 
 
@@ -113,21 +152,12 @@ class Tracker:
 
     def __init__(self, axes: Mapping[str, AxisInfo], frame: SensorFrame) -> None:
         self.frame = frame
-        self.kind: str | None = None
+        self.kind = axes_kind(axes)  # RELATIVE, COUNTER, ABSOLUTE, or None without a planar pair
         self.x: AxisAccumulator | None = None
         self.y: AxisAccumulator | None = None
-        if "dx" in axes and "dy" in axes:
-            self.x, self.y = AxisAccumulator(axes["dx"]), AxisAccumulator(axes["dy"])
-            self._fields = ("dx", "dy")
-        elif "x" in axes and "y" in axes:
-            self.x, self.y = AxisAccumulator(axes["x"]), AxisAccumulator(axes["y"])
-            self._fields = ("x", "y")
-        else:
-            self._fields = None
-        if self.x is not None:
-            # A quirky descriptor may mix kinds; each axis still accumulates by its own
-            # rule, and the pair is handled as relative (it can be recentered).
-            self.kind = self.x.kind if self.x.kind == self.y.kind else "relative"
+        self._fields = planar_fields(axes)
+        if self._fields is not None:
+            self.x, self.y = AxisAccumulator(axes[self._fields[0]]), AxisAccumulator(axes[self._fields[1]])
         self.dials = tuple(AxisAccumulator(axes[name]) for name in _dial_names(axes))
         # The origin (in HID-frame totals) is where the cursor is at the center.
         self.origin_x = 0
@@ -163,7 +193,7 @@ class Tracker:
                     vy = None if vy is None else vy - (ey or 0)
                     self.filled -= 1
                 elif self._pending_lost:
-                    if self.kind == "relative":
+                    if self.kind == RELATIVE:
                         # The lost reports carried motion we never saw: repeat this delta
                         # for each (constant-velocity estimate), still in integers.
                         n = self._pending_lost
@@ -182,6 +212,21 @@ class Tracker:
                     dial_moved = True
         return moved, dial_moved
 
+    def add_batch(self, xs: np.ndarray, ys: np.ndarray) -> None:
+        """``feed`` on many reports that carry both cursor fields and no loss: their
+        values (``fields`` order) as int64 columns.  (Not while an estimate is pending.)"""
+        self.x.add_batch(xs)
+        self.y.add_batch(ys)
+
+    def totals_after(self, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The cursor's HID-frame totals after each row ``add_batch`` would take; changes nothing."""
+        return self.x.totals_after(xs), self.y.totals_after(ys)
+
+    @property
+    def estimating(self) -> bool:
+        """A loss is waiting for the next report to estimate its motion (``fill_lost``)."""
+        return bool(self._pending_lost)
+
     def expect_lost(self, n: int) -> None:
         """The transport lost ``n`` reports just before the next one: estimate their motion from
         it.  (``feed`` does this itself for a report's ``lost_before`` when ``fill_lost`` is set.)"""
@@ -197,9 +242,13 @@ class Tracker:
         """The cursor in sphere-frame counts from the center (integers)."""
         return self.frame.orient(self.raw_counts())
 
+    def origin(self) -> Counts:
+        """The center, as sphere-frame counts of the totals (``counts()`` is the totals' less this)."""
+        return self.frame.orient(Counts(self.origin_x, self.origin_y))
+
     def recenter(self) -> None:
         """Put the cursor back at the center (relative and counter devices; tablets are absolute)."""
-        if self.x is not None and self.kind != "absolute":
+        if self.x is not None and self.kind != ABSOLUTE:
             self.origin_x, self.origin_y = self.x.total, self.y.total
 
     @property

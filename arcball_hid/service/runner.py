@@ -19,8 +19,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 from arcball_hid.config import DeviceConfig
 from arcball_hid.errors import ConfigError, DescriptorError, SourceError
 from arcball_hid.hidspec.decode import PointerDecoder
@@ -35,10 +33,6 @@ log = logging.getLogger("arcball_hid.service.runner")
 TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
 RESTART_DELAY_S = 1.0
 STOP_WAIT_S = 2.0  # a device task that ignores its cancellation this long is abandoned (logged)
-# A read with at least this many reports (a backlog after a stall) goes through
-# decode_batch + feed_batch(published=...), which costs about 100 us of numpy set-up
-# per call, so below ~20 reports row by row is cheaper.
-BATCH_READ_MIN = 32
 
 
 class DeviceRunner:
@@ -65,7 +59,6 @@ class DeviceRunner:
         self._tick_task: asyncio.Task[None] | None = None
         self._last_t_us = 0
         self._last_host_ns = time.monotonic_ns()
-        self._lost_seen = 0
         self._stopping = False
 
     # -- lifecycle --------------------------------------------------------------
@@ -145,7 +138,6 @@ class DeviceRunner:
             self.state, self.reason = "unusable", str(exc)
             log.error("device=%s name=%r unusable: %s", self.name, event.info.name, exc)
             return
-        self._lost_seen = self._source_lost()
         self.state, self.reason = "connected", ""
         log.info(
             "device=%s connected name=%r vid=%04x pid=%04x axes=%s",
@@ -176,7 +168,7 @@ class DeviceRunner:
             log.exception("device=%s failed on %d report(s); skipped", self.name, len(raws))
 
     def _on_reports(self, raws: list[RawReport]) -> None:
-        """The hot path, once per device read: decode and feed each report, publish all at once."""
+        """The hot path, once per device read: the pipeline takes the read, the runner publishes."""
         counters = self.counters
         counters["reports"] += len(raws)
         self._last_t_us = raws[-1].t_us
@@ -184,39 +176,15 @@ class DeviceRunner:
         pipeline, decoder = self.pipeline, self.decoder
         if pipeline is None:
             return
-        # Every change, negative ones too: a late (reordered) frame lowers the transport's
-        # count, and the pipeline must give that loss back, or its count would keep the
-        # high-water mark and miss as many later real losses.
-        lost = self._source_lost()
-        if lost != self._lost_seen:
-            pipeline.note_losses(lost - self._lost_seen)
-            self._lost_seen = lost
-        out: list[Orientation] = []
-        # (decode_batch's columns do not carry a report's lost_before and late, which
-        # fill_lost goes by: a read with a sequence gap or a late frame goes row by row.)
-        if len(raws) >= BATCH_READ_MIN and not any(raw.lost_before or raw.late for raw in raws):
-            columns = decoder.decode_batch([raw.data for raw in raws])
-            decoded = int(columns["valid"].sum())
-            counters["decoded"] += decoded
-            counters["undecoded"] += len(raws) - decoded
-            pipeline.feed_batch(columns, np.fromiter((raw.t_us for raw in raws), np.int64, len(raws)), published=out)
-        else:
-            for raw in raws:
-                report = decoder.decode(raw)
-                if report is None:
-                    counters["undecoded"] += 1
-                    continue
-                counters["decoded"] += 1
-                o = pipeline.feed(report)
-                if o is not None:
-                    out.append(o)
+        before = pipeline.counters["reports"]
+        out = pipeline.feed_read(raws, decoder)
+        decoded = pipeline.counters["reports"] - before  # the reports the decoder made of the read
+        counters["decoded"] += decoded
+        counters["undecoded"] += len(raws) - decoded
         if out:
             self.orientation = out[-1]
             counters["published"] += len(out)
             self.publish(out)
-
-    def _source_lost(self) -> int:
-        return int(self.source.counters.get("lost", 0)) if self.source is not None else 0
 
     async def _tick_loop(self) -> None:
         # Can the estimated device time run ahead of reports that are already readable?

@@ -388,16 +388,14 @@ def test_a_tick_ahead_of_late_reports_does_not_freeze_the_output(stall_ms, profi
 def test_losses_counted_and_filled():
     settings = dataclasses.replace(load_profile("mouse"), filter=CLEAN, fill_lost=True)
     pipe = Pipeline("m", REL, settings)
-    pipe.note_losses(3)  # the count (per read, from the transport's counter)
-    pipe.note_losses(0)
-    pipe.feed(PointerReport(t_us=1, dx=4, dy=0, lost_before=3))  # the estimate: on the report after the gap
+    # The count and the estimate, both from the report after the gap.
+    pipe.feed(PointerReport(t_us=1, dx=4, dy=0, lost_before=3))
     s = pipe.status()
     assert s["lost"] == 3 and s["filled"] == 3 and s["counts"] == [16, 0]
     plain = Pipeline("m", REL, dataclasses.replace(settings, fill_lost=False))
-    plain.note_losses(2)
     plain.feed(PointerReport(t_us=1, dx=4, dy=0, lost_before=2))
     assert plain.status()["lost"] == 2 and plain.status()["filled"] == 0 and plain.status()["counts"] == [4, 0]
-    plain.note_losses(-1)  # a reordered frame turned up late: its loss is given back
+    plain.feed(PointerReport(t_us=2, dx=1, dy=0, late=True))  # a reordered frame turned up late: its loss is given back
     assert plain.status()["lost"] == 1
 
 
@@ -412,7 +410,6 @@ def test_a_late_report_replaces_the_estimate_of_its_loss():
     pipe = Pipeline("m", REL, settings)
     for seq, lost_before, late in ((1, 0, False), (3, 1, False), (2, 0, True), (4, 0, False)):
         dx, dy = deltas[seq]
-        pipe.note_losses(lost_before - late)
         pipe.feed(PointerReport(t_us=seq * 1000, dx=dx, dy=dy, lost_before=lost_before, late=late))
         if seq == 3:  # (status counts are in the sphere frame: HID y grows downwards)
             assert pipe.status()["filled"] == 1 and pipe.status()["counts"] == [5 + 3 + 3, -(1 + 4 + 4)]

@@ -54,7 +54,6 @@ def play(g: Gesture, absolute: bool, faults: dict, **settings):
         elif isinstance(ev, InputReport):
             # Per frame, as the serial source passes them on: the gap before it (counted, and
             # estimated with fill_lost), or a late frame giving one back.
-            pipe.note_losses(ev.lost_before - (1 if ev.late else 0))
             pipe.feed(hid.decode(RawReport(ev.t_us, ev.data, lost_before=ev.lost_before, late=ev.late)))
             errors.append(math.degrees(arcball.quat_angle(pipe.orientation.q, ref[fw.truth.index_of(ev.seq)])))
     return fw, dec, pipe, ref, np.array(errors)

@@ -7,7 +7,8 @@ reports in one write, and checks that the subscriber receives exactly what a
 ``Pipeline`` fed those reports one by one publishes: same device times,
 quaternions, drag state, rubber-band arcs and axes, in order, while the reads
 that brought at least ``BATCH_READ_MIN`` reports went through
-``decode_batch`` + ``feed_batch(published=...)``.
+``decode_batch`` + ``feed_batch(published=...)`` (``Pipeline.feed_read``
+decides; ``feed_batch`` is wrapped to see it called).
 """
 
 from __future__ import annotations
@@ -24,13 +25,11 @@ import pytest
 
 from helpers.daemon import short_dir
 from helpers.sockets import LineClient
-from arcball_hid.service import runner as daemon_module
 from arcball_hid import framing
 from arcball_hid.config import load_config
 from arcball_hid.service.daemon import Daemon, device_specs_to_config
-from arcball_hid.service.runner import BATCH_READ_MIN
 from arcball_hid.hidspec.decode import PointerDecoder
-from arcball_hid.pointer.pipeline import Pipeline
+from arcball_hid.pointer.pipeline import BATCH_READ_MIN, Pipeline
 from arcball_hid.reports import RawReport
 from firmware_sim.models import Trackball
 
@@ -137,4 +136,3 @@ def test_a_backlog_in_one_read_publishes_what_report_by_report_would(workdir, mo
         assert (None if msg["arc"] is None else tuple(map(tuple, msg["arc"]))) == o.arc
         assert (None if msg["axis"] is None else tuple(msg["axis"])) == o.axis
     assert [m["seq"] for m in got] == list(range(1, len(got) + 1))
-    assert daemon_module.BATCH_READ_MIN == BATCH_READ_MIN
