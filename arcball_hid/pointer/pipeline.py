@@ -41,7 +41,7 @@ import numpy as np
 
 from arcball_hid import arcball
 from arcball_hid.pointer.constraints import ConstraintArming
-from arcball_hid.pointer.coords import Counts, Cursor
+from arcball_hid.pointer.coords import Cursor
 from arcball_hid.pointer.cursor import PlanarCursor, sensor_frame
 from arcball_hid.pointer.encoders import EncoderTurns
 from arcball_hid.pointer.settings import PointerSettings
@@ -327,24 +327,30 @@ class Pipeline:
                 b = tuples[mask] = tuple(i + 1 for i in range(mask.bit_length()) if mask >> i & 1)
             return b
 
-        prev_mask = sum(1 << (b - 1) for b in self._buttons)
+        def emit(k: int) -> None:
+            q_rows[k] = ball.orientation
+            if published is not None:
+                o = self._publish(tlist[k])
+                if o is not None:
+                    published.append(o)
+
         committed = 0  # rows the tracker has taken
+
+        def feed_row(k: int) -> None:
+            """Row ``k`` has a clutch event: through ``feed`` itself (the tracker takes it there)."""
+            nonlocal committed
+            tracker.add_batch(xcol[committed:k], ycol[committed:k])
+            self._take(PointerReport(t_us=tlist[k], buttons=buttons_of(k), **{fx: int(xcol[k]), fy: int(ycol[k])}))
+            committed = k + 1
+            emit(k)
+
         k = 0
         while k < m:
             if cursor.needs_place or (cursor.button_mode and cursor.first_button_event(masks[k:k + 1]) == 0):
-                # A row with a clutch event: through feed itself (the tracker takes it there).
-                tracker.add_batch(xcol[committed:k], ycol[committed:k])
-                report = PointerReport(t_us=tlist[k], buttons=buttons_of(k), **{fx: int(xcol[k]), fy: int(ycol[k])})
-                self._take(report)
-                committed = k + 1
-                q_rows[k] = ball.orientation
-                if published is not None:
-                    o = self._publish(tlist[k])
-                    if o is not None:
-                        published.append(o)
-                prev_mask = int(masks[k])
+                feed_row(k)
                 k += 1
                 continue
+            # A run: the rows up to the next clutch event.
             stop = k + cursor.first_button_event(masks[k:]) if cursor.button_mode else m
             ox, oy = tracker.origin()
             dragging = ball.dragging
@@ -352,8 +358,7 @@ class Pipeline:
                                                   tlist[k:stop])
             fed = len(cur_x)
             if fed:
-                arming.press_many(masks[k:k + fed], prev_mask)
-                prev_mask = int(masks[k + fed - 1])
+                arming.press_many(masks[k:k + fed], sum(1 << (b - 1) for b in self._buttons))
                 self._buttons = buttons_of(k + fed - 1)
                 self._reports += fed
             last = k + fed - 1
@@ -361,36 +366,20 @@ class Pipeline:
                 # The run's last row begins a clutch drag; the rows before keep the orientation.
                 q_rows[k:last] = ball.orientation
                 cursor.begin_run_drag(tlist[last], self._buttons, Cursor(cur_x[-1], cur_y[-1]))
-                q_rows[last] = ball.orientation
-                if published is not None:
-                    o = self._publish(tlist[last])
-                    if o is not None:
-                        published.append(o)
+                emit(last)
             elif not dragging:
                 q_rows[k:k + fed] = ball.orientation
             elif published is None:
                 q_rows[k:k + fed] = ball.drag_batch(np.array([cur_x, cur_y]).T)
             else:
-                drag, publish = ball.drag, self._publish
+                # Row by row: each row's arc is what a subscriber is sent.
+                drag = ball.drag
                 for i, (x, y) in enumerate(zip(cur_x, cur_y), k):
                     drag(x, y)
-                    q_rows[i] = ball.orientation
-                    o = publish(tlist[i])
-                    if o is not None:
-                        published.append(o)
+                    emit(i)
             k += fed
             if k < m and not began and not cursor.button_mode:
-                # A clutch drag rested before row k: feed ends it (and takes the row).
-                tracker.add_batch(xcol[committed:k], ycol[committed:k])
-                report = PointerReport(t_us=tlist[k], buttons=buttons_of(k), **{fx: int(xcol[k]), fy: int(ycol[k])})
-                self._take(report)
-                committed = k + 1
-                q_rows[k] = ball.orientation
-                if published is not None:
-                    o = self._publish(tlist[k])
-                    if o is not None:
-                        published.append(o)
-                prev_mask = int(masks[k])
+                feed_row(k)  # a clutch drag rested before row k: feed ends it
                 k += 1
         tracker.add_batch(xcol[committed:], ycol[committed:])
 

@@ -154,3 +154,59 @@ def test_the_dead_band_lets_go_as_of_settle_ms_after_the_last_counts():
     assert pf.tick(31_999) is None
     assert pf.tick(500_000) == Cursor(2 / 2000, 0.0)  # late: still as of 2 + 30 ms
     assert pf._t_held == 32_000
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+@pytest.mark.parametrize("enabled", [True, False])
+def test_feed_many_is_tick_then_feed_on_each_row(seed, enabled):
+    """The filter's batch form against its scalar form: outputs and state, bit for bit."""
+    rng = random.Random(seed)
+    frame = SensorFrame(2000.0, rotation_deg=30.0 if seed % 2 else 0.0)
+    one, many = (PositionFilter(settings(enabled=enabled, dead_band=2, settle_ms=30.0), frame) for _ in range(2))
+    xs, ys, ts = [], [], []
+    t = x = y = 0
+    for _ in range(5000):
+        t += rng.choice((1000,) * 10 + (0, 125, 31_000, 200_000, -500))
+        if rng.random() < 0.6:
+            x += rng.choice((-2, -1, 0, 1, 1, 2, 5, -9))
+            y += rng.choice((-1, 0, 1))
+        xs.append(x), ys.append(y), ts.append(t)
+    expected = []
+    for xi, yi, ti in zip(xs, ys, ts):
+        one.tick(ti)
+        expected.append(one.feed(Counts(xi, yi), ti))
+    got = []
+    for a, b in ((0, 1), (1, 700), (700, 5000)):
+        out_x, out_y, moved = many.feed_many(xs[a:b], ys[a:b], ts[a:b])
+        assert moved is None
+        got += [Cursor(cx, cy) for cx, cy in zip(out_x, out_y)]
+    assert got == expected
+    assert filter_state(many) == filter_state(one)
+
+
+def test_feed_many_stops_where_the_clutch_must_act():
+    pf = PositionFilter(settings(dead_band=0, settle_ms=30.0), SensorFrame(2000.0))
+    # away: after the first row 3 counts from (0, 0); that row is fed
+    out_x, _, _ = pf.feed_many([1, 2, 3, 4], [0, 0, 0, 0], [1000, 2000, 3000, 4000], away=(0, 0, 3))
+    assert len(out_x) == 3 and pf.raw == Counts(3, 0)
+    # still: before the first row 250 ms after the last motion; the last motion's time comes back
+    out_x, _, t_moved = pf.feed_many([5, 5, 5], [0, 0, 0], [5000, 100_000, 300_000], still=(3000, 250_000))
+    assert len(out_x) == 2 and t_moved == 5000 and pf.raw == Counts(5, 0)
+
+
+def test_dead_band_takes_jitter_after_motion_back_to_the_rest_point():
+    """Motion to 10, a report without motion, then jitter: +1 is followed (it could be motion),
+    the jitter back returns to 10 and the axis is at rest, so +-2 is held there."""
+    band = DeadBand(2, follow_us=30_000)
+    band.reset(0, 0)
+    for i, x in enumerate(range(2, 12, 2), 1):
+        band.filter(x, 0, i * 1000)
+    assert band.filter(10, 0, 6000) == (10, 0)  # the counts stop
+    assert band.filter(11, 0, 7000) == (11, 0)  # one more count: followed
+    assert band.filter(10, 0, 8000) == (10, 0)  # back: it was jitter
+    for k, x in enumerate((12, 8, 11, 9, 12), 9):
+        assert band.filter(x, 0, k * 1000) == (10, 0)
+    assert band.filter(13, 0, 20_000) == (13, 0)  # out of the band: motion again
+    # Steady motion keeps being followed count by count, pauses or not.
+    for k, x in enumerate((14, 14, 15, 15, 16), 21):
+        assert band.filter(x, 0, k * 1000) == (x, 0)
