@@ -11,9 +11,10 @@ time always an argument):
   both axes (so a diagonal motion is not distorted); ``NoFilter`` passes through.
 * ``DeadBand`` works on integer counts: the output holds until the input has
   moved more than ``band`` counts on an axis, then jumps to the input exactly;
-  while the motion goes on in the same direction it follows every count.
-  ``band = 2`` holds through +-1 count of sensor jitter.
-* ``PositionFilter`` is the chain the pipeline uses: dead band (counts), then
+  while the motion goes on in the same direction it follows every count, and
+  jitter right after motion is taken back to where the counts stopped.
+  ``band = 2`` holds through +-2 counts of sensor jitter around a rest point.
+* ``PositionFilter`` is the chain the cursor uses: dead band (counts), then
   the frame's conversion to radii, then the 1-euro filter, and a *settle* rule:
   when the counts have not changed for ``settle_ms`` the output snaps to the
   exact position (so a gesture always ends exactly where the counts say, and a
