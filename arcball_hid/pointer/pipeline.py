@@ -53,6 +53,9 @@ from arcball_hid.reports import AxisInfo, Orientation, PointerReport, RawReport
 # decode_batch + feed_batch: their numpy set-up costs about as much as ~20 reports
 # fed one by one, so smaller reads are cheaper row by row.
 BATCH_READ_MIN = 32
+# Clutch mode: the first and the largest window of rows a run is offered.
+RUN_WINDOW = 256
+RUN_WINDOW_MAX = 1 << 14
 
 
 class ReportDecoder(Protocol):
@@ -344,14 +347,21 @@ class Pipeline:
             committed = k + 1
             emit(k)
 
+        window = RUN_WINDOW
         k = 0
         while k < m:
             if cursor.needs_place or (cursor.button_mode and cursor.first_button_event(masks[k:k + 1]) == 0):
                 feed_row(k)
                 k += 1
                 continue
-            # A run: the rows up to the next clutch event.
-            stop = k + cursor.first_button_event(masks[k:]) if cursor.button_mode else m
+            # A run: the rows up to the next clutch event.  In button mode the masks say
+            # where that is; in clutch mode the cursor stops the run itself, so the rows
+            # go in windows that grow while no event comes (each window's rows are
+            # made into lists once, however many events the batch holds).
+            if cursor.button_mode:
+                stop = k + cursor.first_button_event(masks[k:])
+            else:
+                stop = min(m, k + window)
             ox, oy = tracker.origin()
             dragging = ball.dragging
             cur_x, cur_y, began = cursor.feed_run((sx[k:stop] - ox).tolist(), (sy[k:stop] - oy).tolist(),
@@ -378,9 +388,10 @@ class Pipeline:
                     drag(x, y)
                     emit(i)
             k += fed
-            if k < m and not began and not cursor.button_mode:
+            if k < stop and not began:
                 feed_row(k)  # a clutch drag rested before row k: feed ends it
                 k += 1
+            window = RUN_WINDOW if k < stop or began else min(2 * window, RUN_WINDOW_MAX)
         tracker.add_batch(xcol[committed:], ycol[committed:])
 
     def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
