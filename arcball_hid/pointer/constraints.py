@@ -56,6 +56,8 @@ class ConstraintArming:
             return  # no uint64 mask carries that button
         else:
             down = (masks & np.uint64(bit)) != 0
+        if not down.any():
+            return  # the toggle button stayed up: no press
         before = np.empty_like(down)
         before[0] = mask_before & bit != 0
         before[1:] = down[:-1]

@@ -328,7 +328,8 @@ class PositionFilter:
         ocx, ocy = self.out
         t_raw, t_held, snapped, t_rep = self._t_raw, self._t_held, self._snapped, self._t_report
         bx, by, bsx, bsy, btx, bty = band.x, band.y, band.sx, band.sy, band.tx, band.ty
-        bax, bay, bpx, bpy, blx, bly = band.ax, band.ay, band.px, band.py, band.lx, band.ly
+        # The band's last input is always the filter's raw position (it is fed nothing else).
+        bax, bay, bpx, bpy = band.ax, band.ay, band.px, band.py
         n = len(ts)
         out_x = [0.0] * n
         out_y = [0.0] * n
@@ -343,7 +344,6 @@ class PositionFilter:
                         bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
                         bax = bay = None
                         bpx = bpy = False
-                        blx, bly = rx, ry
                         hx, hy = rx, ry
                         t_held = t_raw + settle
                         gx = hx / scale  # frame.to_cursor: int / float converts the int as float() does
@@ -361,10 +361,12 @@ class PositionFilter:
                     snapped = hx == rx and hy == ry
             # ---- feed(Counts(cx, cy), t)
             if cx != rx or cy != ry:
+                px, py = cx == rx, cy == ry  # the band's "input did not change", per axis
                 rx, ry = cx, cy
                 t_raw = t
                 at_rest = still_at_change
             else:
+                px = py = True
                 at_rest = t - t_raw >= settle
             if t > t_rep:
                 t_rep = t
@@ -382,8 +384,6 @@ class PositionFilter:
                     bx, bsx, bax = bax, 0, None
                 elif d > width or -d > width:
                     bx, bsx, btx, bax = rx, s, t, None
-            bpx = rx == blx
-            blx = rx
             d = ry - by
             if d:
                 s = 1 if d > 0 else -1
@@ -397,13 +397,11 @@ class PositionFilter:
                     by, bsy, bay = bay, 0, None
                 elif d > width or -d > width:
                     by, bsy, bty, bay = ry, s, t, None
-            bpy = ry == bly
-            bly = ry
+            bpx, bpy = px, py
             if at_rest and (bx != rx or by != ry):
                 bx, by, bsx, bsy, btx, bty = rx, ry, 0, 0, 0, 0  # band.reset(rx, ry)
                 bax = bay = None
                 bpx = bpy = False
-                blx, bly = rx, ry
             if bx != hx or by != hy:
                 hx, hy = bx, by
                 t_held = t
@@ -445,7 +443,7 @@ class PositionFilter:
         self.out = Cursor(ocx, ocy)
         self._t_raw, self._t_held, self._snapped, self._t_report = t_raw, t_held, snapped, t_rep
         band.x, band.y, band.sx, band.sy, band.tx, band.ty = bx, by, bsx, bsy, btx, bty
-        band.ax, band.ay, band.px, band.py, band.lx, band.ly = bax, bay, bpx, bpy, blx, bly
+        band.ax, band.ay, band.px, band.py, band.lx, band.ly = bax, bay, bpx, bpy, rx, ry
         if enabled:
             euro._t, euro._x, euro._y, euro._dx, euro._dy = et, ex, ey, edx, edy
         return out_x, out_y, (t_moved if watch_still else None)

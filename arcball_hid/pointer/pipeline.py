@@ -54,8 +54,8 @@ from arcball_hid.reports import AxisInfo, Orientation, PointerReport, RawReport
 # fed one by one, so smaller reads are cheaper row by row.
 BATCH_READ_MIN = 32
 # Clutch mode: the first and the largest window of rows a run is offered.
-RUN_WINDOW = 256
-RUN_WINDOW_MAX = 1 << 14
+RUN_WINDOW = 2048
+RUN_WINDOW_MAX = 1 << 16
 
 
 class ReportDecoder(Protocol):
