@@ -388,10 +388,11 @@ class Pipeline:
                     drag(x, y)
                     emit(i)
             k += fed
-            if k < stop and not began:
+            stopped = k < stop  # the cursor stopped the run at a clutch event
+            if stopped and not began:
                 feed_row(k)  # a clutch drag rested before row k: feed ends it
                 k += 1
-            window = RUN_WINDOW if k < stop or began else min(2 * window, RUN_WINDOW_MAX)
+            window = RUN_WINDOW if stopped else min(2 * window, RUN_WINDOW_MAX)
         tracker.add_batch(xcol[committed:], ycol[committed:])
 
     def _feed_rows(self, columns: Mapping[str, np.ndarray], t_us: np.ndarray, valid: np.ndarray,
