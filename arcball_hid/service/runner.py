@@ -40,10 +40,6 @@ log = logging.getLogger("arcball_hid.service.runner")
 TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
 RESTART_DELAY_S = 1.0
 STOP_WAIT_S = 2.0  # a device task that ignores its cancellation this long is abandoned (logged)
-# A read with at least this many reports (a backlog after a stall) goes through
-# decode_batch + feed_batch(published=...), which costs about 100 us of numpy set-up
-# per call, so below ~20 reports row by row is cheaper.
-BATCH_READ_MIN = 32
 
 
 class DeviceRunner:
@@ -73,7 +69,6 @@ class DeviceRunner:
         self._tick_task: asyncio.Task[None] | None = None
         self._last_t_us = 0
         self._last_host_ns = time.monotonic_ns()
-        self._lost_seen = 0
         self._stopping = False
         self._active = asyncio.Event()  # set by every read: wakes a tick loop that went quiet
 
@@ -154,7 +149,6 @@ class DeviceRunner:
             self.state, self.reason = "unusable", str(exc)
             log.error("device=%s name=%r unusable: %s", self.name, event.info.name, exc)
             return
-        self._lost_seen = self._source_lost()
         self.state, self.reason = "connected", ""
         if self.publish_controls is not None:
             self.publish_controls(Controls(t_us=self._last_t_us, device=self.name, new_time_base=True))
@@ -192,7 +186,7 @@ class DeviceRunner:
             log.exception("device=%s failed on %d report(s); skipped", self.name, len(raws))
 
     def _on_reports(self, raws: list[RawReport]) -> None:
-        """The hot path, once per device read: decode and feed each report, publish all at once."""
+        """The hot path, once per device read: the pipeline takes the read, the runner publishes."""
         counters = self.counters
         counters["reports"] += len(raws)
         self._active.set()
@@ -201,45 +195,31 @@ class DeviceRunner:
         pipeline, decoder = self.pipeline, self.decoder
         if pipeline is None:
             return
-        # Every change, negative ones too: a late (reordered) frame lowers the transport's
-        # count, and the pipeline must give that loss back, or its count would keep the
-        # high-water mark and miss as many later real losses.
-        lost = self._source_lost()
-        if lost != self._lost_seen:
-            pipeline.note_losses(lost - self._lost_seen)
-            self._lost_seen = lost
-        out: list[Orientation] = []
-        # (decode_batch's columns do not carry a report's lost_before and late, which
-        # fill_lost goes by: a read with a sequence gap or a late frame goes row by row.)
-        if len(raws) >= BATCH_READ_MIN and not any(raw.lost_before or raw.late for raw in raws):
-            columns = decoder.decode_batch([raw.data for raw in raws])
-            decoded = int(columns["valid"].sum())
-            counters["decoded"] += decoded
-            counters["undecoded"] += len(raws) - decoded
-            pipeline.feed_batch(columns, np.fromiter((raw.t_us for raw in raws), np.int64, len(raws)), published=out)
-            if self.publish_controls is not None:
-                # A backlog: its controls go after its orientations (the order within it is lost).
-                controls = self._controls_of_columns(columns, [raw.t_us for raw in raws])
-                if controls:
-                    self._flush(out)
-                    for c in controls:
-                        self.publish_controls(c)
+        before = pipeline.counters["reports"]
+        if self.publish_controls is None:
+            out = pipeline.feed_read(raws, decoder)
         else:
-            for raw in raws:
-                report = decoder.decode(raw)
-                if report is None:
-                    counters["undecoded"] += 1
-                    continue
-                counters["decoded"] += 1
-                if self.publish_controls is not None:
-                    c = self._controls_of(report)
-                    if c is not None:
-                        self._flush(out)  # the orientations before this report go first
-                        self.publish_controls(c)
-                o = pipeline.feed(report)
-                if o is not None:
-                    out.append(o)
+            out = pipeline.feed_read(raws, decoder, on_report=self._report_controls, on_batch=self._batch_controls)
+        decoded = pipeline.counters["reports"] - before  # the reports the decoder made of the read
+        counters["decoded"] += decoded
+        counters["undecoded"] += len(raws) - decoded
         self._flush(out)
+
+    def _report_controls(self, report: PointerReport, out: list[Orientation]) -> None:
+        """Before ``report`` is fed: its buttons/wheels to the outputs, after the orientations before it."""
+        c = self._controls_of(report)
+        if c is not None:
+            self._flush(out)
+            self.publish_controls(c)  # type: ignore[misc]
+
+    def _batch_controls(self, columns: Any, t_us: Any, out: list[Orientation]) -> None:
+        """After a backlog went through the batch path: its controls follow its orientations
+        (the order within it is lost)."""
+        controls = self._controls_of_columns(columns, t_us.tolist())
+        if controls:
+            self._flush(out)
+            for c in controls:
+                self.publish_controls(c)  # type: ignore[misc]
 
     def _flush(self, out: list[Orientation]) -> None:
         """Publish ``out`` (if anything) and empty it."""
@@ -292,9 +272,6 @@ class DeviceRunner:
             self._controls_buttons = buttons
             out.append(Controls(t_us=t_us[i], device=self.name, buttons=buttons, axes=axes))
         return out
-
-    def _source_lost(self) -> int:
-        return int(self.source.counters.get("lost", 0)) if self.source is not None else 0
 
     async def _tick_loop(self) -> None:
         """Publish what falls due with no report coming (a rested drag's end, the filter's

@@ -7,7 +7,8 @@ import asyncio
 
 from arcball_hid.config import config_from_dict
 from arcball_hid.reports import Controls, DeviceInfo, RawReport
-from arcball_hid.service.runner import BATCH_READ_MIN, DeviceRunner
+from arcball_hid.pointer.pipeline import BATCH_READ_MIN
+from arcball_hid.service.runner import DeviceRunner
 from arcball_hid.sources.base import Connected, Disconnected
 from firmware_sim.models import Trackball
 
