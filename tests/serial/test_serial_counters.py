@@ -84,6 +84,14 @@ def test_reports_dropped_queue_connects_and_disconnects(tmp_path):
             events.append(event)
             return event
 
+        async def take_reports(n: int) -> list:
+            got: list = []
+            while len(got) < n:
+                event = await take()
+                assert isinstance(event, list), event
+                got += event
+            return got
+
         consumer = asyncio.ensure_future(take())
         await until(device.requested, "the first GET_DESCRIPTOR")
         device.hello()
@@ -94,8 +102,8 @@ def test_reports_dropped_queue_connects_and_disconnects(tmp_path):
         await until(lambda: source.counters["frames_ok"] == 121, "the reader to decode every frame")
         assert source.counters["dropped_queue"] == 120 - QUEUE
         assert source.counters["reports"] == 0  # none taken yet
-        taken = [await take() for _ in range(QUEUE)]
-        assert all(isinstance(e, RawReport) for e in taken)
+        taken = await take_reports(QUEUE)  # events() yields each read's reports as one list
+        assert len(taken) == QUEUE and all(isinstance(r, RawReport) for r in taken)
         assert source.counters["reports"] == QUEUE
         # Unplugged: the connection ends (disconnects), and a replug connects again (connects).
         consumer = asyncio.ensure_future(take())
@@ -119,8 +127,7 @@ def test_reports_dropped_queue_connects_and_disconnects(tmp_path):
         assert isinstance(await consumer, Connected)
         assert (source.counters["connects"], source.counters["disconnects"]) == (2, 1)
         device.reports(3)
-        for _ in range(3):
-            assert isinstance(await take(), RawReport)
+        assert all(isinstance(r, RawReport) for r in await take_reports(3))
         await source.close()
         await it.aclose()
         return dict(source.counters)
