@@ -66,8 +66,9 @@ def test_an_undocumented_exception_and_a_hang_are_failures(tmp_path, monkeypatch
             raise KeyError("found")
 
     def hangs(data: bytes) -> None:
-        while True:
-            pass
+        spins = 0
+        while True:  # a target that never returns: the per-input CPU bound must stop it
+            spins += 1
 
     bad = fuzz.Target("crashes", crashes, (), "framing")
     result = fuzz.run_target(bad, 40, 1, max_failures=2)
