@@ -23,6 +23,7 @@ from __future__ import annotations
 import abc
 import asyncio
 import re
+from collections import deque
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -64,6 +65,17 @@ def split_url(url: str) -> tuple[str, str, dict[str, str]]:
     except ValueError as exc:
         raise SourceError(f"{url!r}: malformed options {query!r} ({exc})") from None
     return scheme.lower(), path, options
+
+
+def push_queued(queue: deque[RawReport], sink: Callable[[list[RawReport]], None] | None,
+                counters: dict[str, int]) -> None:
+    """A pushing backend's ``deliver_to``: hand what queued before push delivery began to
+    ``sink`` at once, as one list (counted in ``reports``)."""
+    if sink is not None and queue:
+        reports = list(queue)
+        queue.clear()
+        counters["reports"] += len(reports)
+        sink(reports)
 
 
 class Source(abc.ABC):

@@ -54,7 +54,7 @@ import serial
 from arcball_hid.errors import SourceError
 from arcball_hid.framing import COUNTER_NAMES, DEFAULT_MAX_FRAME, Decoder, Encoder, Hello, InputReport
 from arcball_hid.reports import DeviceInfo, RawReport
-from arcball_hid.sources.base import Source, SourceGone
+from arcball_hid.sources.base import Source, SourceGone, push_queued
 
 BUS_VIRTUAL = 0x06  # linux/input.h: what the kernel uses for devices without a real bus
 HELLO_RESEND_S = 0.25
@@ -163,11 +163,7 @@ class SerialSource(Source):
         delivery is supported); the queued reports are handed over before it returns.
         """
         self._sink = sink
-        if sink is not None and self._queue:
-            reports = list(self._queue)
-            self._queue.clear()
-            self.counters["reports"] += len(reports)
-            sink(reports)
+        push_queued(self._queue, sink, self.counters)
         return True
 
     async def _disconnect(self) -> None:

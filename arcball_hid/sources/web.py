@@ -23,7 +23,7 @@ from collections import deque
 from collections.abc import Callable
 
 from arcball_hid.reports import DeviceInfo, RawReport
-from arcball_hid.sources.base import Source
+from arcball_hid.sources.base import Source, push_queued
 
 LOGICAL_MAX = 32767
 MIDDLE = LOGICAL_MAX // 2  # the tracker's centre of an absolute axis: (min + max) // 2
@@ -124,11 +124,7 @@ class WebSource(Source):
 
     def deliver_to(self, sink: Callable[[list[RawReport]], None] | None) -> bool:
         self._sink = sink
-        if sink is not None and self._queue:
-            reports = list(self._queue)
-            self._queue.clear()
-            self.counters["reports"] += len(reports)
-            sink(reports)
+        push_queued(self._queue, sink, self.counters)
         return True
 
     async def _disconnect(self) -> None:
