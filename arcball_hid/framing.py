@@ -497,7 +497,8 @@ class Decoder:
                 kind, lost_now = self._tracker.observe_hello(seq)
             else:
                 kind, lost_now = self._tracker.observe(seq)
-            self._sync_sequence_counters()
+            if lost_now or kind != "new":  # the next frame in order changes no sequence counter
+                self._sync_sequence_counters()
             if kind == "duplicate":
                 return
             late = kind == "late"

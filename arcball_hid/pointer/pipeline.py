@@ -229,6 +229,11 @@ class Pipeline:
         return None if self.cursor is None else self.cursor.filter
 
     @property
+    def reports(self) -> int:
+        """Reports taken so far (``counters["reports"]`` without building the dict)."""
+        return self._reports
+
+    @property
     def counters(self) -> dict[str, int]:
         """Reports taken, losses the transport marked (and ``filled``: estimated), drags
         and encoder sessions begun, constraint toggles, orientations published."""

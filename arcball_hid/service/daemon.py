@@ -185,6 +185,9 @@ class Daemon:
         self._stop = asyncio.Event()
         self._state_task: asyncio.Task[None] | None = None
         self._state_wake = asyncio.Event()  # a change to write, or stop(): the state loop looks again
+        # True while the state loop waits for a first change; False while it already knows of
+        # one and sleeps until the write is due, so the reports in between do not wake it.
+        self._state_idle = True
         self._state_stopping = False
         self._reload_task: asyncio.Task[None] | None = None
         self._reload_pending = False  # a SIGHUP came: reload (again, if one is running)
@@ -252,7 +255,8 @@ class Daemon:
         last = batch[-1]
         state = self.state
         state.update(last.device, last.q)
-        if state.dirty and not self._state_wake.is_set():
+        if state.dirty and self._state_idle:
+            self._state_idle = False
             self._state_wake.set()
 
     def publish_controls(self, controls: Controls) -> None:
@@ -536,8 +540,10 @@ class Daemon:
         while not self._state_stopping:
             now = time.monotonic_ns()
             if not state.dirty or not state.due(now):
-                delay = state.ns_until_due(now) if state.dirty else None
-                timer = loop.call_later(delay / 1e9, wake.set) if delay is not None else None
+                # Clean: wait for the first change (publish wakes us once). Dirty: sleep until
+                # the interval is over, with no wake-up per report in between.
+                self._state_idle = not state.dirty
+                timer = loop.call_later(state.ns_until_due(now) / 1e9, wake.set) if state.dirty else None
                 try:
                     await wake.wait()
                 finally:

@@ -195,12 +195,12 @@ class DeviceRunner:
         pipeline, decoder = self.pipeline, self.decoder
         if pipeline is None:
             return
-        before = pipeline.counters["reports"]
+        before = pipeline.reports
         if self.publish_controls is None:
             out = pipeline.feed_read(raws, decoder)
         else:
             out = pipeline.feed_read(raws, decoder, on_report=self._report_controls, on_batch=self._batch_controls)
-        decoded = pipeline.counters["reports"] - before  # the reports the decoder made of the read
+        decoded = pipeline.reports - before  # the reports the decoder made of the read
         counters["decoded"] += decoded
         counters["undecoded"] += len(raws) - decoded
         self._flush(out)

@@ -88,11 +88,11 @@ class SerialSource(Source):
         self.baud: int = self.options.get("baud", 115200)
         self.hello_timeout: float = self.options.get("hello_timeout", 3.0)
         self.max_frame: int = self.options.get("max_frame", DEFAULT_MAX_FRAME)
-        self.counters.update(dict.fromkeys(COUNTER_NAMES, 0))
-        self.counters["dropped_queue"] = 0
         self._totals = dict.fromkeys(COUNTER_NAMES, 0)  # counters of finished connections
-        self._port: serial.Serial | None = None
         self._decoder: Decoder | None = None
+        self._counters.update(dict.fromkeys(COUNTER_NAMES, 0))
+        self._counters["dropped_queue"] = 0
+        self._port: serial.Serial | None = None
         self._encoder = Encoder()
         self._queue: deque[RawReport] = deque()
         self._wakeup: asyncio.Event | None = None
@@ -100,6 +100,23 @@ class SerialSource(Source):
         self._hello: Hello | None = None
         self._fd = -1
         self._sink: Callable[[list[RawReport]], None] | None = None
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """The base counters with the framing counters of every connection so far.
+
+        Merged when read (status, tests), not at every read of the port: at 1 kHz
+        that would be eleven sums a millisecond for nobody.
+        """
+        counters, totals, decoder = self._counters, self._totals, self._decoder
+        now = decoder.counters if decoder is not None else None
+        for name in COUNTER_NAMES:
+            counters[name] = totals[name] + (now[name] if now is not None else 0)
+        return counters
+
+    @counters.setter
+    def counters(self, value: dict[str, int]) -> None:
+        self._counters = value
 
     # -- Source hooks ------------------------------------------------------------
     async def _connect(self) -> DeviceInfo:
@@ -163,7 +180,7 @@ class SerialSource(Source):
         delivery is supported); the queued reports are handed over before it returns.
         """
         self._sink = sink
-        push_queued(self._queue, sink, self.counters)
+        push_queued(self._queue, sink, self._counters)
         return True
 
     async def _disconnect(self) -> None:
@@ -235,10 +252,7 @@ class SerialSource(Source):
                     # Reports after it belong to the new descriptor: reconnect, do not mix them in.
                     replaced = True
                     break
-        totals, now = self._totals, decoder.counters
-        counters = self.counters
-        for name in COUNTER_NAMES:
-            counters[name] = totals[name] + now[name]
+        counters = self._counters  # the framing counters are merged in when read (``counters``)
         if reports:
             sink = self._sink
             if sink is not None:
