@@ -183,6 +183,66 @@ class System:
         os.close(self.master)
 
 
+def stage_costs(n: int = 20000, repeat: int = 3) -> dict[str, float]:
+    """Microseconds per report of each stage of the daemon's hot path, in this process,
+    warm (a tight loop over ``n`` reports of the bench's drag, best of ``repeat``).
+
+    The daemon runs the same code once per read, after the other processes ran: its
+    caches are cold there, so in place each stage costs more than this; the sum is a
+    lower bound of what the daemon spends on a report beside the relay's loop.
+    """
+    from _timing import best_of
+
+    from arcball_hid import framing, wire
+    from arcball_hid.config import DeviceConfig, load_config
+    from arcball_hid.hidspec.decode import PointerDecoder
+    from arcball_hid.pointer.pipeline import Pipeline
+    from arcball_hid.reports import DeviceInfo, RawReport
+
+    model = bl.Trackball(cpi=800)
+    enc = framing.Encoder()
+    wire_frames = [enc.input_report(1000 * i, model.pack((3, 1 if i % 2 else 0), 1)) for i in range(n)]
+    probe = framing.Decoder()
+    for f in wire_frames:
+        probe.receive_data(f)
+    events = probe.events_received()
+    raws = [RawReport(t_us=e.t_us, data=e.data) for e in events]
+    info = DeviceInfo(name=model.name, report_descriptor=model.descriptor, bus=0x06, vendor_id=0x1234, product_id=0x5678)
+    config = load_config(None)
+    device = DeviceConfig(name="bench", url="serial:/dev/null") if not config.devices else config.devices[0]
+    settings = device.settings_for(info)
+    decoder = PointerDecoder(model.descriptor)
+    reports = [decoder.decode(r) for r in raws]
+
+    def framing_stage() -> None:
+        d = framing.Decoder()
+        for f in wire_frames:
+            d.receive_data(f)
+            d.events_received()
+
+    def decode_stage() -> None:
+        for r in raws:
+            decoder.decode(r)
+
+    def pipeline_stage() -> None:
+        pipe = Pipeline("bench", decoder.axes, settings)
+        for rep in reports:
+            pipe.feed(rep)
+
+    pipe = Pipeline("bench", decoder.axes, settings)
+    orientations = [o for o in (pipe.feed(rep) for rep in reports) if o is not None]
+
+    def encode_stage() -> None:
+        for i, o in enumerate(orientations):
+            wire.encode_orientation(o, i)
+
+    out = {}
+    for name, fn, count in (("frame decode", framing_stage, n), ("HID decode", decode_stage, n),
+                            ("pipeline feed", pipeline_stage, n), ("JSON line", encode_stage, len(orientations))):
+        out[name] = 1e6 * best_of(fn, repeat) / count
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=3, help="ABAB trials per scenario and system (default 3)")
@@ -190,8 +250,11 @@ def main() -> int:
     ap.add_argument("--only", action="append", choices=sorted(SCENARIOS), help="run only these scenarios")
     ap.add_argument("--daemon-arg", action="append", default=[], metavar="ARG",
                     help="pass ARG to the daemon's run command (repeat; e.g. --daemon-arg=--config=FILE)")
+    ap.add_argument("--stages", action="store_true",
+                    help="also time each hot-path stage in this process (warm, us per report)")
     args = ap.parse_args()
     chosen = args.only or list(SCENARIOS)
+    per_report: dict[str, tuple[float, float]] = {}
     failed = False
     with tempfile.TemporaryDirectory(prefix="abc-") as tmpdir:
         tmp = Path(tmpdir)
@@ -221,9 +284,21 @@ def main() -> int:
                     dropped = f"{got_min} lines at {sub_rate:g} Hz"
                 print(f"{name:<8} {f:8.2f} {d:9.2f} {d / f if f else float('inf'):6.2f} {fw:13.1f} {dw:14.1f}  {dropped}",
                       flush=True)
+                if rate:
+                    per_report[name] = (1e4 * f / rate, 1e4 * d / rate)  # % of a core -> us per report
         finally:
             for system in systems:
                 system.stop()
+    if per_report:
+        print("\nCPU per report (us): relay, daemon, daemon - relay, and the most the daemon may spend for 2x (= relay)")
+        for name, (f, d) in per_report.items():
+            print(f"  {name:<8} {f:7.1f} {d:8.1f} {d - f:8.1f} {f:8.1f}")
+    if args.stages:
+        costs = stage_costs()
+        print("\nhot-path stages in this process, warm (us per report; a lower bound of their cost in the daemon):")
+        for name, us in costs.items():
+            print(f"  {name:<14} {us:6.2f}")
+        print(f"  {'sum':<14} {sum(costs.values()):6.2f}")
     return 1 if failed else 0
 
 
