@@ -569,7 +569,7 @@ def encode_orientation(o: Orientation, seq: int) -> bytes:
         # Either a value is NaN/inf (raise), or finite values overflowed the sum (go on).
         _floats((w, x, y, z, *(o.arc[0] + o.arc[1] if o.arc else ()), *(o.axis or ())))
     # The constraint feedback is rare (a constraint armed): its keys only then, so the
-    # usual line is what it always was.
+    # usual line carries just the keys docs/protocol.md shows for every orientation.
     extra = ""
     if o.axes is not None:
         extra = ',"axes":[' + ",".join(f"[{_floats(a)}]" for a in o.axes) + "]"
