@@ -37,7 +37,7 @@ from arcball_hid.sources.base import Connected, Disconnected, Source
 
 log = logging.getLogger("arcball_hid.service.runner")
 
-TICK_INTERVAL_S = 0.02  # pipeline.tick while connected: clutch rest timeouts, filters settling
+TICK_INTERVAL_S = 0.02  # pipeline.tick after reads stop: clutch rest timeouts, filters settling
 RESTART_DELAY_S = 1.0
 STOP_WAIT_S = 2.0  # a device task that ignores its cancellation this long is abandoned (logged)
 
@@ -66,15 +66,16 @@ class DeviceRunner:
         self.info: Any = None
         self.counters = {"reports": 0, "decoded": 0, "published": 0, "undecoded": 0, "errors": 0}
         self._task: asyncio.Task[None] | None = None
-        self._tick_task: asyncio.Task[None] | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._tick: asyncio.TimerHandle | None = None  # the next tick (see _arm_tick), None: none due
         self._last_t_us = 0
         self._last_host_ns = time.monotonic_ns()
         self._stopping = False
-        self._active = asyncio.Event()  # set by every read: wakes a tick loop that went quiet
 
     # -- lifecycle --------------------------------------------------------------
     def start(self) -> None:
-        self._task = asyncio.get_running_loop().create_task(self._run(), name=f"device:{self.name}")
+        self._loop = asyncio.get_running_loop()
+        self._task = self._loop.create_task(self._run(), name=f"device:{self.name}")
 
     async def stop(self) -> None:
         """Cancel the device's tasks, then release the device.  Never raises; waits at most STOP_WAIT_S.
@@ -87,7 +88,8 @@ class DeviceRunner:
         self._stopping = True
         if self.source is not None:
             self.source.deliver_to(None)  # no more reports into this runner while it stops
-        tasks = [task for task in (self._tick_task, self._task) if task is not None]
+        self._cancel_tick()
+        tasks = [task for task in (self._task,) if task is not None]
         for task in tasks:
             task.cancel()
         if tasks:
@@ -97,7 +99,7 @@ class DeviceRunner:
             for task in done:
                 if not task.cancelled() and task.exception() is not None:
                     log.error("device=%s task %s ended with %r", self.name, task.get_name(), task.exception())
-        self._task = self._tick_task = None
+        self._task = None
         if self.source is not None:
             try:
                 await self.source.close()
@@ -156,8 +158,8 @@ class DeviceRunner:
             "device=%s connected name=%r vid=%04x pid=%04x axes=%s",
             self.name, event.info.name, event.info.vendor_id, event.info.product_id, ",".join(self.decoder.axes),
         )
-        if self._tick_task is None or self._tick_task.done():
-            self._tick_task = asyncio.get_running_loop().create_task(self._tick_loop(), name=f"tick:{self.name}")
+        self._loop = asyncio.get_running_loop()
+        self._arm_tick()
         # The fast path: reports straight from the source's read callback (no task switch per
         # read); sources that cannot push keep yielding them from events().
         if self.source is not None:
@@ -167,6 +169,7 @@ class DeviceRunner:
         was = self.state
         self.state, self.reason = "disconnected", event.reason
         self.pipeline = None
+        self._cancel_tick()  # nothing falls due without a pipeline; the next connection arms it
         if self._controls_buttons and self.publish_controls is not None:
             # A device that went away holds no buttons: release them, or a program keeps one stuck.
             self._controls_buttons = ()
@@ -189,12 +192,14 @@ class DeviceRunner:
         """The hot path, once per device read: the pipeline takes the read, the runner publishes."""
         counters = self.counters
         counters["reports"] += len(raws)
-        self._active.set()
         self._last_t_us = raws[-1].t_us
         self._last_host_ns = time.monotonic_ns()
         pipeline, decoder = self.pipeline, self.decoder
         if pipeline is None:
             return
+        tick = self._tick
+        if tick is None or tick.when() < self._loop.time() + TICK_INTERVAL_S / 2:  # type: ignore[union-attr]
+            self._arm_tick()
         before = pipeline.reports
         if self.publish_controls is None:
             out = pipeline.feed_read(raws, decoder)
@@ -273,36 +278,58 @@ class DeviceRunner:
             out.append(Controls(t_us=t_us[i], device=self.name, buttons=buttons, axes=axes))
         return out
 
-    async def _tick_loop(self) -> None:
-        """Publish what falls due with no report coming (a rested drag's end, the filter's
-        settle snap), and go quiet once nothing more can fall due.
+    def _arm_tick(self) -> None:
+        """(Re)schedule the next tick TICK_INTERVAL_S from now.
+
+        Ticks publish what falls due with no report coming (a rested drag's end, the
+        filter's settle snap); ``feed`` does the same work at each report, so while
+        reads keep coming a tick has nothing to add.  Every read therefore pushes the
+        tick out (re-arming only once it is due within half an interval, so at 1 kHz
+        that is one timer every 10 ms, not one per read): a device that keeps sending,
+        at any rate above 100 Hz, is never ticked, and one that stops is ticked every
+        TICK_INTERVAL_S until nothing more can fall due, then not at all.
+        """
+        if self._tick is not None:
+            self._tick.cancel()
+        self._tick = self._loop.call_later(TICK_INTERVAL_S, self._on_tick)  # type: ignore[union-attr]
+
+    def _cancel_tick(self) -> None:
+        if self._tick is not None:
+            self._tick.cancel()
+            self._tick = None
+
+    def _on_tick(self) -> None:
+        """A timer callback (nothing may escape): tick the pipeline, then tick again or go quiet.
 
         * No tick while the source has bytes it has not read (``has_unread``): the
           estimated device time must not run ahead of reports sitting unread, on any
           event loop (uvloop runs overdue timers before I/O callbacks); the read comes
           first and the next tick after it.
         * Everything that falls due does so within ``quiet_us`` of the last report (the
-          clutch's rest, the filter's settle time).  Past that the loop waits for the
-          next read instead of waking 50 times a second on an idle device.
+          clutch's rest, the filter's settle time).  Past that no tick is armed until
+          the next read, so an idle device costs no wake-ups.
         * A report held up in transit longer than rest_ms (a port stall) can still arrive
           after a tick ended its drag: it was not readable, and no estimate can wait for it.
         """
-        while True:
-            await asyncio.sleep(TICK_INTERVAL_S)
+        self._tick = None
+        pipeline = self.pipeline
+        if pipeline is None or self._stopping:
+            return
+        try:
             if self.source is not None and self.source.has_unread():
-                continue
-            pipeline = self.pipeline
-            if pipeline is None:
-                continue
+                self._arm_tick()
+                return
             now = self.device_time_us()
             o = pipeline.tick(now)
             if o is not None:
                 self._publish(o)
             settings = pipeline.settings
             quiet_us = 1000 * max(settings.drag.rest_ms, settings.filter.settle_ms) + 2_000_000 * TICK_INTERVAL_S
-            if now - self._last_t_us > quiet_us:
-                self._active.clear()
-                await self._active.wait()
+            if now - self._last_t_us <= quiet_us:
+                self._arm_tick()
+        except Exception:  # a bug in a stage: log it, keep the device (the next read re-arms)
+            self.counters["errors"] += 1
+            log.exception("device=%s tick failed", self.name)
 
     def device_time_us(self) -> int:
         """Now, in the device's time base: its last report time plus host time since."""

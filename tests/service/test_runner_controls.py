@@ -36,8 +36,6 @@ def run(reads: list[list[RawReport]]) -> list:
         for raws in reads:
             runner._on_reports(raws)
         runner._on_disconnected(Disconnected("gone"))
-        if runner._tick_task is not None:
-            runner._tick_task.cancel()
 
     asyncio.run(body())
     return stream
