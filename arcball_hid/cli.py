@@ -26,14 +26,16 @@ COMMAND_MODULES: tuple[str, ...] = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The command line; ``only`` (a command's name): that command alone, so that
+    ``arcball-hid ctl get`` imports neither numpy nor the HID stack it never uses."""
     parser = argparse.ArgumentParser(
         prog="arcball-hid",
         description="Any mouse, trackball, tablet or encoder box as a 3-D orientation controller.",
     )
     parser.add_argument("--version", action="version", version=f"arcball-hid {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         module = importlib.import_module(f"arcball_hid.commands.{name}")
         command = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)
         module.add_arguments(command)
@@ -42,8 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args_in = sys.argv[1:] if argv is None else argv
+    # The command is the first word (no global option takes a value); without one, or with
+    # --help, --version or a misspelt one, every command is loaded for the full help.
+    first = next((a for a in args_in if not a.startswith("-")), None)
+    parser = build_parser(first if first in COMMAND_MODULES and args_in[0] == first else None)
+    args = parser.parse_args(args_in)
     if not getattr(args, "_run", None):
         parser.print_help(sys.stderr)
         return 2
