@@ -102,7 +102,9 @@ class PointerDecoder:
     def __init__(self, descriptor: bytes | bytearray | ReportDescriptor) -> None:
         self.descriptor = descriptor if isinstance(descriptor, ReportDescriptor) else ReportDescriptor.from_bytes(descriptor)
         self.axes: dict[str, AxisInfo] = {}
-        self.ignored: list[str] = []
+        self.ignored: list[str] = []  # each refusal once, in descriptor order
+        self._refused: set[str] = set()
+        self._described: tuple[HidField | None, str] = (None, "")
         self.counters: dict[str, int] = {"reports": 0, "decoded": 0, "short": 0, "unknown_id": 0, "ignored": 0}
         self.controls: dict[int, list[Control]] = {}  # report ID -> controls, in bit order
         self._numbered = self.descriptor.uses_report_ids
@@ -141,6 +143,17 @@ class PointerDecoder:
             m = multipliers.get(c.index, m)
         return m
 
+    def _refuse(self, f: HidField, why: str) -> None:
+        """List a refused control of ``f``.  A field can carry thousands of usages (one per
+        control, up to HID_MAX_USAGES) that all meet the same refusal: describing the field
+        costs O(usages), so it is done once per field, and each message is kept once."""
+        if self._described[0] is not f:
+            self._described = (f, describe_field(f))
+        message = f"{self._described[1]}: {why}"
+        if message not in self._refused:
+            self._refused.add(message)
+            self.ignored.append(message)
+
     @staticmethod
     def _classify(u: int, f: HidField) -> str | None:
         if u == hut.GD_X:
@@ -172,7 +185,7 @@ class PointerDecoder:
                 if f.is_constant or f.is_padding:
                     continue
                 if f.size == 0 or f.size > MAX_FIELD_BITS:
-                    self.ignored.append(f"{describe_field(f)}: {f.size}-bit values are not decoded")
+                    self._refuse(f, f"{f.size}-bit values are not decoded")
                     continue
                 if f.is_array:
                     buttons = tuple((u & 0xFFFF) if u >> 16 == hut.BUTTON else 0 for u in f.usages)
@@ -190,7 +203,7 @@ class PointerDecoder:
                     if kind not in ("button", "tip") and not f.is_relative and f.logical_max <= f.logical_min:
                         # An absolute axis (or wrapping counter) with no range has no position to
                         # scale to the sphere: refused here, it cannot crash the pointer stage.
-                        self.ignored.append(f"{describe_field(f)}: absolute {kind} with an empty logical "
+                        self._refuse(f, f"absolute {kind} with an empty logical "
                                             f"range [{f.logical_min}..{f.logical_max}]")
                         continue
                     offset = f.control_offset(i)
@@ -205,7 +218,7 @@ class PointerDecoder:
                         self.axes[name] = self._axis_info(name, f, mult)
                         controls.append(Control(name, rid, offset, f.size, f.signed, u))
                     elif kind in seen:
-                        self.ignored.append(f"{describe_field(f)}: a second {kind} in report {rid}")
+                        self._refuse(f, f"a second {kind} in report {rid}")
                     elif kind not in self.axes:
                         self.axes[kind] = self._axis_info(kind, f, mult)
                         units[kind] = mult
@@ -215,7 +228,7 @@ class PointerDecoder:
                         first = self.axes[kind]
                         same = (first.relative, first.logical_min, first.logical_max) == (f.is_relative, f.logical_min, f.logical_max)
                         if not same or units[kind] % mult:
-                            self.ignored.append(f"{describe_field(f)}: {kind} differs from its first field")
+                            self._refuse(f, f"{kind} differs from its first field")
                             continue
                         seen.add(kind)
                         controls.append(Control(kind, rid, offset, f.size, f.signed, u, scale=units[kind] // mult))
@@ -239,7 +252,7 @@ class PointerDecoder:
         found = [describe_field(f) for f in self.descriptor.input_fields() if not f.is_padding]
         apps = ", ".join(hut.usage_name(u) for u in self.descriptor.applications) or "none"
         listing = "; ".join(found) if found else "no input fields at all"
-        refused = f"; refused: {'; '.join(dict.fromkeys(self.ignored))}" if self.ignored else ""
+        refused = f"; refused: {'; '.join(self.ignored)}" if self.ignored else ""
         return (
             "descriptor has no usable pointer fields (relative or absolute X/Y, Wheel, AC Pan, "
             f"Z/Rx/Ry/Rz/Slider/Dial); applications: {apps}; found: {listing}{refused}"

@@ -36,6 +36,7 @@ from arcball_hid.hidspec import usages as hut
 # Limits from the kernel (include/linux/hid.h): a descriptor that exceeds them
 # does not work on Linux either, and they bound what a hostile one can make us do.
 HID_MAX_USAGES = 12288
+HID_MAX_FIELDS = 256  # fields with usages per report (hid_register_field: "too many fields in report")
 HID_MAX_BUFFER_SIZE = 16384  # bytes per report
 HID_GLOBAL_STACK_SIZE = 4
 HID_COLLECTION_STACK_SIZE = 4 * 64  # generous; the kernel grows its stack on demand
@@ -315,6 +316,7 @@ class ReportDescriptor:
         self.uses_report_ids = False
         self._fields: dict[tuple[ReportType, int], list[HidField]] = {}
         self._bits: dict[tuple[ReportType, int], int] = {}
+        self._used_fields: dict[tuple[ReportType, int], int] = {}
 
         # Variables used only while parsing (deleted at the end, as hid-tools does).
         self._glob = _Globals()
@@ -330,7 +332,7 @@ class ReportDescriptor:
         reports: dict[ReportType, dict[int, HidReport]] = {t: {} for t in ReportType}
         for (rtype, rid), fields in self._fields.items():
             reports[rtype][rid] = HidReport(rtype, rid, tuple(fields), self._bits[(rtype, rid)])
-        del self._fields, self._bits
+        del self._fields, self._bits, self._used_fields
         self.input_reports: dict[int, HidReport] = reports[ReportType.INPUT]
         self.output_reports: dict[int, HidReport] = reports[ReportType.OUTPUT]
         self.feature_reports: dict[int, HidReport] = reports[ReportType.FEATURE]
@@ -523,6 +525,13 @@ class ReportDescriptor:
         flags = item.udata
         usages: tuple[int, ...] = ()
         if loc.usages:
+            # The kernel counts only fields with usages (it drops padding before registering).
+            fields = self._used_fields[key] = self._used_fields.get(key, 0) + 1
+            if fields > HID_MAX_FIELDS:
+                raise DescriptorError(
+                    f"offset {item.offset}: {rtype.name.lower()} report {g.report_id} has more than "
+                    f"{HID_MAX_FIELDS} fields with usages (the kernel's HID_MAX_FIELDS)"
+                )
             if flags & VARIABLE:
                 n = max(g.report_count, 0)
                 usages = tuple(loc.usages[min(i, len(loc.usages) - 1)] for i in range(n))
