@@ -459,8 +459,14 @@ class ReportDescriptor:
                 raise DescriptorError(
                     f"offset {item.offset}: usage range {low:#x}..{high:#x} exceeds {HID_MAX_USAGES} usages"
                 )
-            for value in range(low, high + 1):
-                self._add_usage(value, size, item.offset)
+            if loc.delimiter_sets > 0 and loc.delimiter_depth > 0:
+                return  # as in _add_usage: an alternative set of a delimiter
+            if size < 4:  # both ends are 16-bit usage IDs (at most 0xffff) on the current page
+                page = self._glob.usage_page << 16
+                low, high = page | low, page | high
+            # One extend rather than a call per usage: a range holds up to HID_MAX_USAGES.
+            loc.usages.extend(range(low, high + 1))
+            loc.usage_sizes.extend([size] * max(high - low + 1, 0))
         elif tag == LocalTag.DELIMITER:
             if item.udata == 1:
                 if loc.delimiter_depth:
@@ -534,7 +540,8 @@ class ReportDescriptor:
                 )
             if flags & VARIABLE:
                 n = max(g.report_count, 0)
-                usages = tuple(loc.usages[min(i, len(loc.usages) - 1)] for i in range(n))
+                # Fewer usages than controls: the last one repeats (spec 6.2.2.8).
+                usages = tuple(loc.usages[:n]) + (loc.usages[-1],) * (n - len(loc.usages))
             else:
                 usages = tuple(loc.usages)
         application = 0
