@@ -146,6 +146,8 @@ class WebConnection(asyncio.Protocol):
         self.session: asyncio.Protocol | None = None
         self.origin: str | None = None
         self._fragments: list[bytes] = []
+        self._head_done = False  # the request's head (up to its blank line) was fed and answered
+        self._head_tail = b""  # the head's last bytes so far: its blank line may span two reads
 
     # -- asyncio.Protocol ---------------------------------------------------------
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
@@ -154,6 +156,27 @@ class WebConnection(asyncio.Protocol):
         self.endpoint.connections.add(self)
 
     def data_received(self, data: bytes) -> None:
+        if not self._head_done:
+            # websockets' parser reads on past the request into frames at once, before the
+            # request is answered: a pipelined ping's pong would go out ahead of the 101, and
+            # a second pipelined request (parsed as a bad frame, which closes the protocol)
+            # would make send_response fail an assertion.  So the head alone goes first and
+            # is answered; what follows it is read after.
+            probe = self._head_tail + data
+            end = probe.find(b"\r\n\r\n")  # websockets takes no other line ending
+            if end < 0:
+                self._head_tail = probe[-3:]
+                self._receive(data)
+                return
+            self._head_done = True
+            cut = end + 4 - len(self._head_tail)
+            self._receive(data[:cut])
+            data = data[cut:]
+            if not data:
+                return
+        self._receive(data)
+
+    def _receive(self, data: bytes) -> None:
         self.proto.receive_data(data)
         for event in self.proto.events_received():
             if isinstance(event, Request):
@@ -190,8 +213,9 @@ class WebConnection(asyncio.Protocol):
             self.proto.send_response(response)
             if response.status_code != 101:
                 self.endpoint.counters["refused"] += 1
+                # get_all: Headers.get raises on a repeated Origin (refused above for it).
                 log.warning("web: refused a WebSocket (%d %s) origin=%r", response.status_code,
-                            response.reason_phrase, request.headers.get("Origin"))
+                            response.reason_phrase, ", ".join(request.headers.get_all("Origin")) or None)
                 return
             self.origin = request.headers.get("Origin")
             self.endpoint.counters["websockets"] += 1
