@@ -42,13 +42,16 @@ default tier; new targets are picked up there by themselves.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import random
 import resource
 import signal
+import struct
 import sys
 import tempfile
 import time
@@ -349,6 +352,326 @@ def fuzz_wire_client(data: bytes) -> None:
             core.check(reply)
         except client.RequestFailed as exc:
             assert str(exc)
+
+
+# -- the WebSocket endpoint: arcball_hid/outputs/web.py, driven as the daemon runs it, without sockets
+
+_WEB_HOST, _WEB_PORT = "127.0.0.1", 8765
+_WEB_ORIGIN = f"http://{_WEB_HOST}:{_WEB_PORT}"
+# What Chromium 120 sends for ``new WebSocket("ws://127.0.0.1:8765/ws")`` from the endpoint's own
+# page (its header order and values), with RFC 6455's example key.
+_CHROMIUM_UPGRADE = (
+    f"GET /ws HTTP/1.1\r\nHost: {_WEB_HOST}:{_WEB_PORT}\r\nConnection: Upgrade\r\nPragma: no-cache\r\n"
+    "Cache-Control: no-cache\r\nUser-Agent: Mozilla/5.0 (X11; Linux x86_64) AppleWebKit/537.36 (KHTML, like Gecko) "
+    f"Chrome/120.0.0.0 Safari/537.36\r\nUpgrade: websocket\r\nOrigin: {_WEB_ORIGIN}\r\n"
+    "Sec-WebSocket-Version: 13\r\nAccept-Encoding: gzip, deflate, br\r\nAccept-Language: en-US,en;q=0.9\r\n"
+    "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+    "Sec-WebSocket-Extensions: permessage-deflate; client_max_window_bits\r\n\r\n"
+).encode()
+# RFC 6455 section 1.2's example request, as printed there (another Origin: refused with 403).
+_RFC6455_UPGRADE = (b"GET /chat HTTP/1.1\r\nHost: server.example.com\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                    b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nOrigin: http://example.com\r\n"
+                    b"Sec-WebSocket-Protocol: chat, superchat\r\nSec-WebSocket-Version: 13\r\n\r\n")
+
+
+def _client_frame(opcode, data: bytes, fin: bool = True) -> bytes:
+    """A client's (masked) frame.  A fixed mask, where a browser draws one per frame: the seed
+    files then stay the same on every rebuild."""
+    mask = b"\x37\xfa\x21\x3d"
+    header = bytearray([(0x80 if fin else 0) | opcode, 0x80 | len(data)] if len(data) < 126 else
+                       [(0x80 if fin else 0) | opcode, 0x80 | 126, len(data) >> 8, len(data) & 0xFF])
+    return bytes(header) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data))
+
+
+def _websocket_seeds() -> dict[str, bytes]:
+    from websockets.frames import Opcode
+
+    text = lambda obj: _client_frame(Opcode.TEXT, json.dumps(obj, separators=(",", ":")).encode())  # noqa: E731
+    page = [text({"cmd": "subscribe", "id": 1}), text({"cmd": "status", "id": 2}), text({"cmd": "get", "id": 3}),
+            text({"cmd": "drag", "phase": "begin", "x": 0.1, "y": -0.2, "buttons": 1}),
+            text({"cmd": "drag", "phase": "move", "x": 0.3, "y": -0.1, "buttons": 1}),
+            text({"cmd": "drag", "phase": "end", "x": 0.3, "y": -0.1, "buttons": 0}),
+            text({"cmd": "set", "q": [1, 0, 0, 0], "id": 4}), text({"cmd": "reset", "id": 5}),
+            text({"cmd": "ping", "id": 6})]
+    return {
+        "chromium-session": _CHROMIUM_UPGRADE + b"".join(page) + _client_frame(Opcode.PING, b"hi")
+        + _client_frame(Opcode.CLOSE, b"\x03\xe8"),
+        "chromium-fragmented-binary": _CHROMIUM_UPGRADE + _client_frame(Opcode.TEXT, b'{"cmd":"pi', fin=False)
+        + _client_frame(Opcode.CONT, b'ng","id":7}') + _client_frame(Opcode.BINARY, b"\x00\x01"),
+        "chromium-bad-json": _CHROMIUM_UPGRADE + _client_frame(Opcode.TEXT, b'{"cmd":"set","q":[1e999,0,0,0]}')
+        + _client_frame(Opcode.TEXT, b"[1,2]\n{\"cmd\":\"nope\"}") + _client_frame(Opcode.TEXT, b"x" * 300),
+        "rfc6455-example": _RFC6455_UPGRADE + text({"cmd": "ping"}),
+        "page-files": (f"GET / HTTP/1.1\r\nHost: {_WEB_HOST}:{_WEB_PORT}\r\nAccept: text/html\r\n\r\n"
+                       f"GET /favicon.ico HTTP/1.1\r\nHost: {_WEB_HOST}\r\n\r\n").encode(),
+        "not-found": f"GET /../pyproject.toml HTTP/1.1\r\nHost: {_WEB_HOST}:{_WEB_PORT}\r\n\r\n".encode(),
+    }
+
+
+class _WebController:
+    """The smallest real ``service.server.Controller`` (a table of orientations, as
+    tests/helpers/sockets.py has): what the daemon's sessions need behind them."""
+
+    def __init__(self) -> None:
+        from arcball_hid.reports import Orientation
+
+        self._orientation = Orientation
+        self.table = {n: Orientation(t_us=0, device=n, q=(1.0, 0.0, 0.0, 0.0)) for n in ("web", "ball")}
+
+    def device_names(self) -> list[str]:
+        return list(self.table)
+
+    def orientation(self, device: str):
+        return self.table[device]
+
+    def set_orientation(self, device: str, q):
+        o = self._orientation(t_us=self.table[device].t_us, device=device, q=tuple(q))
+        self.table[device] = o
+        return o
+
+    def reset(self, device: str):
+        return self.set_orientation(device, (1.0, 0.0, 0.0, 0.0))
+
+    def status(self) -> dict:
+        return {"devices": [{"name": n, "connected": True} for n in self.table]}
+
+    def drag(self, device, x: float, y: float, buttons: int) -> str:
+        name = device if device is not None else "web"
+        if name != "web":
+            raise ValueError(f"{name} is not a web device")
+        return name
+
+
+class _MemoryTransport(asyncio.Transport):
+    """The TCP transport under ``WebConnection``, in memory: what the daemon writes is kept."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.out = bytearray()
+        self.closed = False
+        self.reading = True
+
+    def write(self, data) -> None:
+        if not self.closed:
+            self.out += data
+
+    def close(self) -> None:
+        self.closed = True
+
+    def abort(self) -> None:
+        self.closed = True
+
+    def is_closing(self) -> bool:
+        return self.closed
+
+    def get_extra_info(self, name, default=None):
+        return ("127.0.0.1", 40000) if name == "peername" else default
+
+    def set_write_buffer_limits(self, high=None, low=None) -> None:
+        return None
+
+    def get_write_buffer_size(self) -> int:
+        return 0
+
+    def pause_reading(self) -> None:
+        self.reading = False
+
+    def resume_reading(self) -> None:
+        self.reading = True
+
+    def is_reading(self) -> bool:
+        return self.reading
+
+
+class _Web:
+    """One daemon-side set-up for the whole run (building a Server per input would dominate)."""
+
+    def __init__(self) -> None:
+        from arcball_hid.outputs.web import WebEndpoint, default_origins
+        from arcball_hid.service.server import ClientSession, Limits, Server
+
+        self.loop = asyncio.new_event_loop()
+        self.loop_errors: list[dict] = []
+        self.loop.set_exception_handler(lambda _loop, context: self.loop_errors.append(context))
+        # A clock that stands still and buckets no input empties: no reply waits for real time.
+        self.server = Server(_WebController(), max_line_bytes=4096, clock_ns=lambda: 0,
+                             limits=Limits(command_burst=1 << 30, subscribe_burst=1 << 30))
+        self.endpoints = []
+        for control in (False, True):  # [web] allow_control off (the default) and on
+            sessions = self.server.endpoint(f"web-{control}", lambda _t, c=control: c)
+            ep = WebEndpoint(_WEB_HOST, _WEB_PORT, lambda s=sessions: ClientSession(self.server, s),
+                             max_message_bytes=4096)
+            ep.origins = [*default_origins(_WEB_HOST, _WEB_PORT), None]  # what start() sets after binding
+            self.endpoints.append(ep)
+
+
+_WEB: list[_Web] = []
+
+
+async def _web_drive(conn, tcp: _MemoryTransport, chunks: list[bytes]) -> None:
+    conn.connection_made(tcp)
+    try:
+        for chunk in chunks:
+            if tcp.closed:
+                break
+            conn.data_received(chunk)
+            for _ in range(8):  # the sessions serve their commands from call_soon: let them run
+                await asyncio.sleep(0)
+        if not tcp.closed:
+            conn.eof_received()
+    finally:
+        conn.connection_lost(None)  # as asyncio does after a protocol's exception too
+    for _ in range(4):
+        await asyncio.sleep(0)
+
+
+def _server_frames(data: bytes) -> list:
+    """Parse what the daemon sent after its 101 as server frames (unmasked)."""
+    from websockets.frames import Frame
+    from websockets.streams import StreamReader
+
+    reader = StreamReader()
+    reader.feed_data(data)
+    reader.feed_eof()
+    frames = []
+    while reader.buffer:
+        parser = Frame.parse(reader.read_exact, mask=False)
+        try:
+            next(parser)
+        except StopIteration as done:
+            frames.append(done.value)
+            continue
+        raise AssertionError(f"the daemon sent a truncated frame after {len(frames)} whole ones")
+    return frames
+
+
+_WEB_TOKENS = (b"\r\n", b"\r\n\r\n", b"GET /ws HTTP/1.1\r\n", b"Origin: ", b"Origin: null\r\n", b"http://localhost:8765",
+               b"Upgrade: websocket\r\n", b"Connection: Upgrade\r\n", b"Sec-WebSocket-Version: 13\r\n",
+               b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n", b"Host: ", b"\x81\x85", b"\x81\xfe\x10\x00",
+               b"\x82\x80", b"\x88\x82", b"\x89\x80", b"\x01\x80", b"\x80\x80", b"\xff\xff\xff\xff",
+               b'{"cmd":"', b'"id":', b"drag", b"subscribe")
+
+
+_WEB_STATUSES = (200, 204, 400, 403, 404, 405, 414, 426, 431, 505)
+
+
+@target("websocket", dictionary=_WEB_TOKENS, seeds=_websocket_seeds)
+def fuzz_websocket(data: bytes) -> None:
+    """The daemon's WebSocket endpoint (``outputs.web.WebConnection`` over websockets' sans-I/O
+    ``ServerProtocol``, each session the socket server's real ``ClientSession``) fed what a
+    client sends, in two reads: nothing escapes; a refused request is a 4xx and a close, never a
+    500 (a 4xx, or websockets' 505 for an HTTP version it does not speak); after a 101 the daemon sends only whole frames, every text one a JSON object; every
+    session is detached again and nothing is left scheduled."""
+    from arcball_hid.outputs.web import WebConnection
+
+    if not _WEB:
+        _WEB.append(_Web())
+    web = _WEB[0]
+    endpoint = web.endpoints[data[0] & 1 if data else 0]
+    cut = data[0] % (len(data) + 1) if data else 0
+    conn, tcp = WebConnection(endpoint), _MemoryTransport()
+    # web.py logs each refusal (a warning): a million of them would be the run's output.
+    was = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)
+    try:
+        web.loop.run_until_complete(_web_drive(conn, tcp, [data[:cut], data[cut:]]))
+    finally:
+        logging.disable(was)
+    assert not web.loop_errors, web.loop_errors.pop()
+    assert not web.server.sessions and not endpoint.connections, "a session outlived its connection"
+    assert not web.loop._scheduled, "a timer outlived its connection"  # noqa: SLF001
+    out = bytes(tcp.out)
+    if not out:
+        return
+    assert out.startswith(b"HTTP/1.1 "), out[:40]
+    head, _, rest = out.partition(b"\r\n\r\n")
+    status = int(head[9:12])
+    assert status != 500, head.decode("latin-1")
+    if status != 101:
+        # An HTTP answer (a page file, or a request refused by web.py or websockets: bad
+        # request, origin, method, URI or headers too long, no upgrade, HTTP version), and
+        # the connection closes after it.
+        assert tcp.closed and status in _WEB_STATUSES, head.decode("latin-1")
+        return
+    frames = _server_frames(rest)
+    from websockets.frames import Opcode
+
+    for frame in frames:
+        if frame.opcode is Opcode.TEXT:
+            assert isinstance(json.loads(frame.data), dict)
+        else:
+            assert frame.opcode in (Opcode.CLOSE, Opcode.PONG), frame.opcode
+
+
+# -- the spnav endpoint: arcball_hid/spnav_protocol.py's server side
+
+def _spnav_seeds() -> dict[str, bytes]:
+    """Protocol 0 and 1 requests built by the module's own encoders (the libspnav captures,
+    bench/capture_spnav_requests.py, are in the corpus beside these)."""
+    from arcball_hid import spnav_protocol as sp
+
+    magic = struct.pack("=i", sp.REQ_TAG | sp.REQ_CHANGE_PROTO | 1)
+    req = lambda r, *d: sp.encode_unit(sp.REQ_TAG | r, *d)  # noqa: E731
+    name = sp.encode_string(sp.REQ_TAG | sp.Req.SET_NAME, "blender (arcball-hid seed)")
+    return {
+        "v0-floats": struct.pack("=3f", 1.0, 2.5, float("nan")),
+        "v1-queries": magic + name + b"".join(req(r) for r in (sp.Req.DEV_NAME, sp.Req.DEV_PATH, sp.Req.DEV_NAXES,
+                                                               sp.Req.DEV_NBUTTONS, sp.Req.DEV_USBID, sp.Req.DEV_TYPE,
+                                                               sp.Req.GET_SENS, sp.Req.GET_EVMASK)),
+        "v1-config": magic + req(sp.Req.SET_SENS, sp.float_bits(2.0)) + req(sp.Req.SET_EVMASK, 0x3f)
+        + req(sp.Req.SCFG_SENS_AXIS, *(sp.float_bits(0.5) for _ in range(6)))
+        + req(sp.Req.SCFG_AXISMAP, 3, 5) + req(sp.Req.SCFG_BNMAP, 70, 1) + req(sp.Req.GCFG_AXISMAP, -1)
+        + req(sp.Req.SCFG_SWAPYZ, 1) + req(sp.Req.CFG_RESET) + req(0x7FFF, 1, 2, 3),
+        "v1-higher": struct.pack("=i", sp.REQ_TAG | sp.REQ_CHANGE_PROTO | 9) + req(sp.Req.GET_EVMASK),
+    }
+
+
+@target("spnav", corpus="spnav", dictionary=(b"\x01\x55\xaa\x7f", b"\x00\x00\xaa\x7f", b"\x00\x10\xaa\x7f",
+                                             b"\x03\x10\xaa\x7f", b"\x00\x20\xaa\x7f", b"\x08\x30\xaa\x7f",
+                                             b"\x0a\x30\xaa\x7f", b"\x00\x40\xaa\x7f", b"\x00\x00\xc0\x7f",
+                                             b"\xff\xff\xff\xff", b"\x00\x00\x01\x00", b"\x00" * 32),
+        seeds=_spnav_seeds)
+def fuzz_spnav(data: bytes) -> None:
+    """``SpnavConnection`` (one libspnav client) fed in three reads, motion and buttons pushed
+    between them, as outputs/spnav.py runs it: nothing raises; what it sends is whole 32-byte
+    units after at most one 4-byte handshake answer; replies stay bounded (or ``overflowed``
+    tells the adapter to close); the name stays within MAX_STRING; events within max_events."""
+    from arcball_hid import spnav_protocol as sp
+
+    answers = sp.DeviceAnswers("ball (fuzz)", "sim", 6, 3, (0x1209, 0xAB01), 0) if not data or data[0] & 1 \
+        else sp.DeviceAnswers(None, None, None, None, None, None)
+    late = bool(data) and data[0] & 2  # the handshake arriving after libspnav's deadline
+    conn = sp.SpnavConnection(lambda: answers, sp.SharedConfig(), max_events=8, connected_at=0.0)
+    n = len(data)
+    a = data[0] % (n + 1) if data else 0
+    b = a + (data[-1] % (n - a + 1) if data else 0)
+    magic = (sp.REQ_TAG | sp.REQ_CHANGE_PROTO) & 0xFFFFFF00
+    t_us = 0
+    for i, chunk in enumerate((data[:a], data[a:b], data[b:])):
+        now = (0.5 if late else 0.0) + 0.01 * i  # host seconds since the accept
+        proto = conn.proto
+        conn.receive_data(chunk, now)
+        replies = conn.data_to_send(max_events=0)
+        assert conn.overflowed or len(replies) <= sp.MAX_REPLY_BYTES, len(replies)
+        if conn.overflowed:
+            break  # the adapter closes it
+        # In protocol 0 each handshake word is answered with one 4-byte word (spacenavd
+        # takes the magic in any word of protocol 0); everything else is 32-byte units.
+        # The answer's low byte is the protocol from then on.
+        k = 0
+        while proto == 0 and len(replies) - k >= 4 and struct.unpack_from("=i", replies, k)[0] & 0xFFFFFF00 == magic:
+            proto = replies[k] if sys.byteorder == "little" else replies[k + 3]
+            k += 4
+        assert (len(replies) - k) % sp.EVENT_SIZE == 0, (proto, len(replies), k)
+        conn.release(now)
+        for step in range(3):
+            conn.push_motion((0.5 * step, -1.0, 2.0, 0.25, 0.0, -3.5), t_us, t_us + 700)
+            t_us += 700
+        conn.push_button(i, True)
+        conn.push_stop(t_us)
+        assert conn.pending_events() <= conn.max_events + 1
+        events = conn.data_to_send()
+        assert len(events) % sp.EVENT_SIZE == 0, len(events)
+    assert len(conn.client_name.encode("utf-8", "surrogatepass")) <= sp.MAX_STRING
 
 
 # ---------------------------------------------------------------------------
