@@ -94,6 +94,7 @@ class Target:
     dictionary: tuple[bytes, ...] = ()
     seeds: Callable[[], dict[str, bytes]] | None = None
     ci_inputs: int = 500  # the default tier's slice (tests/test_fuzz.py): about a second here
+    instrument: tuple[str, ...] = ("arcball_hid",)  # what --engine atheris measures coverage of
 
 
 TARGETS: dict[str, Target] = {}
@@ -101,10 +102,10 @@ TARGETS: dict[str, Target] = {}
 
 def target(name: str, *, allowed: tuple[type[BaseException], ...] = (), corpus: str | None = None,
            dictionary: tuple[bytes, ...] = (), seeds: Callable[[], dict[str, bytes]] | None = None,
-           ci_inputs: int = 500):
+           ci_inputs: int = 500, instrument: tuple[str, ...] = ("arcball_hid",)):
     """Register ``fn(data: bytes)`` as fuzz target ``name`` (see the module docstring)."""
     def register(fn: Callable[[bytes], None]) -> Callable[[bytes], None]:
-        TARGETS[name] = Target(name, fn, allowed, corpus or name, dictionary, seeds, ci_inputs)
+        TARGETS[name] = Target(name, fn, allowed, corpus or name, dictionary, seeds, ci_inputs, instrument)
         return fn
     return register
 
@@ -554,7 +555,8 @@ _WEB_TOKENS = (b"\r\n", b"\r\n\r\n", b"GET /ws HTTP/1.1\r\n", b"Origin: ", b"Ori
 _WEB_STATUSES = (200, 204, 400, 403, 404, 405, 414, 426, 431, 505)
 
 
-@target("websocket", dictionary=_WEB_TOKENS, seeds=_websocket_seeds)
+# websockets too: its HTTP and frame parsers are most of what this input reaches.
+@target("websocket", dictionary=_WEB_TOKENS, seeds=_websocket_seeds, instrument=("arcball_hid", "websockets"))
 def fuzz_websocket(data: bytes) -> None:
     """The daemon's WebSocket endpoint (``outputs.web.WebConnection`` over websockets' sans-I/O
     ``ServerProtocol``, each session the socket server's real ``ClientSession``) fed what a
@@ -770,7 +772,7 @@ def _rss_mib() -> float:
 
 
 def _on_alarm(_signum, _frame) -> None:
-    raise Hang()
+    raise Hang("the input ran past its CPU-time limit")
 
 
 class Stopped(Exception):
@@ -801,14 +803,16 @@ def _call(t: Target, data: bytes, time_limit: float) -> BaseException | None:
     return None
 
 
-def save_failure(t: Target, seed: int, index: int, data: bytes, exc: BaseException) -> str:
+def save_failure(t: Target, seed: int | None, index: int, data: bytes, exc: BaseException) -> str:
     FAILURES.mkdir(parents=True, exist_ok=True)
     digest = hashlib.sha1(data).hexdigest()[:12]
     path = FAILURES / f"{t.name}-{digest}.bin"
     path.write_bytes(data)
     shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
-    return (f"{t.name} input {index} (seed {seed}): {type(exc).__name__}: {exc!s:.200}; saved {shown}; "
-            f"reproduce: bench/fuzz.py {t.name} --reproduce {shown} (or --seed {seed} --only {index})")
+    rebuild = f" (or --seed {seed} --only {index})" if seed is not None else ""
+    made = f"seed {seed}" if seed is not None else "atheris"
+    return (f"{t.name} input {index} ({made}): {type(exc).__name__}: {exc!s:.200}; saved {shown}; "
+            f"reproduce: bench/fuzz.py {t.name} --reproduce {shown}{rebuild}")
 
 
 def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, mem_every: int = 5000,
@@ -864,6 +868,123 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
     return result
 
 
+# ---------------------------------------------------------------------------
+# The coverage-guided engine: atheris (libFuzzer), optional
+# ---------------------------------------------------------------------------
+
+ATHERIS_WORK = FAILURES / "atheris"  # what libFuzzer adds to the corpus: kept out of the repository
+
+
+def _atheris_worker(name: str, libfuzzer_args: list[str], time_limit: float) -> None:
+    """Runs in its own process (libFuzzer exits the process when done): the target's check under
+    atheris, its modules instrumented for coverage, the corpus directory as seeds."""
+    import importlib.util
+
+    import atheris
+
+    t0 = time.process_time()
+    instrument = TARGETS[name].instrument
+    # A fresh copy of this file and of the package, imported under instrumentation: only the
+    # target's own modules (all 6726 functions of everything loaded never finished starting).
+    for mod in [m for m in sys.modules if m.split(".")[0] in instrument]:
+        del sys.modules[mod]
+    with atheris.instrument_imports(include=list(instrument)):
+        spec = importlib.util.spec_from_file_location("bench_fuzz_atheris", __file__)
+        fresh = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = fresh
+        spec.loader.exec_module(fresh)
+        t = fresh.TARGETS[name]
+        signal.signal(signal.SIGPROF, fresh._on_alarm)  # its Hang is the one fresh._call catches
+        for data in fresh.load_corpus(t):  # the modules a target imports when first called
+            fresh._call(t, data, time_limit)
+    print(f"atheris: {name}: instrumented {', '.join(instrument)} in {time.process_time() - t0:.1f} CPU s",
+          file=sys.stderr, flush=True)
+    count = [0]
+
+    def test_one_input(data: bytes) -> None:
+        count[0] += 1
+        exc = fresh._call(t, data, time_limit)  # the same rules as the own engine
+        if exc is not None:
+            print("  " + save_failure(t, None, count[0], data, exc), file=sys.stderr, flush=True)
+            raise exc
+
+    atheris.Setup([sys.argv[0], *libfuzzer_args], test_one_input)
+    atheris.Fuzz()
+
+
+@dataclass
+class AtherisResult:
+    target: str
+    inputs: int = 0
+    seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    setup_cpu_seconds: float = 0.0
+    growth: list[tuple[int, int, int, int]] = field(default_factory=list)  # (inputs, cov, ft, corpus)
+    failures: list[str] = field(default_factory=list)
+    peak_rss_mib: int = 0
+    exit_status: int = 0
+
+    def line(self) -> str:
+        cov, ft = (self.growth[-1][1], self.growth[-1][2]) if self.growth else (0, 0)
+        first = self.growth[0] if self.growth else (0, 0, 0, 0)
+        run_cpu = self.cpu_seconds - self.setup_cpu_seconds
+        rate = self.inputs / run_cpu if run_cpu > 0 else 0.0
+        verdict = "ok" if not self.failures else f"FAILED ({len(self.failures)})"
+        return (f"{self.target:12s} atheris {self.inputs:>9d} inputs  {rate:.0f}/CPU-s (set-up {self.setup_cpu_seconds:.1f} "
+                f"CPU s)  cov {first[1]}->{cov}  ft {first[2]}->{ft}  rss {self.peak_rss_mib} MiB  {verdict}")
+
+
+def run_atheris(t: Target, inputs: int, *, max_time: int = 0, time_limit: float = 1.0,
+                rss_limit_mib: int = 2048) -> AtherisResult:
+    """``bench/fuzz.py TARGET --engine atheris``: the worker in a child process, its libFuzzer
+    output read for coverage (``cov``: edges, ``ft``: features) as it grows."""
+    import re
+    import subprocess
+
+    work = ATHERIS_WORK / t.name
+    work.mkdir(parents=True, exist_ok=True)
+    FAILURES.mkdir(parents=True, exist_ok=True)
+    corpus = CORPUS / t.corpus
+    # New inputs go to the first directory (work), the repository's corpus is read only.
+    # libFuzzer's -timeout is wall time: a backstop on a loaded machine for the CPU bound.
+    args = [str(work), str(corpus), f"-runs={inputs}", f"-timeout={max(10, int(time_limit * 10))}",
+            f"-rss_limit_mb={rss_limit_mib}", f"-artifact_prefix={FAILURES}/atheris-{t.name}-",
+            "-print_final_stats=1", f"-max_len={MAX_INPUT}"]
+    if max_time:
+        args.append(f"-max_total_time={max_time}")
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--atheris-worker", t.name,
+           "--time-limit", str(time_limit), "--", *args]
+    result = AtherisResult(t.name)
+    pulse = re.compile(r"^#(\d+)\s+(?:INITED|NEW|REDUCE|pulse|DONE)\s+cov: (\d+) ft: (\d+) corp: (\d+)")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, errors="replace")
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if m := pulse.match(line):
+            point = tuple(int(g) for g in m.groups())
+            if not result.growth or point[1:] != result.growth[-1][1:] or "DONE" in line:
+                result.growth.append(point)  # type: ignore[arg-type]
+            result.inputs = point[0]
+        elif line.startswith("atheris: ") and "instrumented" in line:
+            result.setup_cpu_seconds = float(line.rsplit(" in ", 1)[1].split()[0])
+        elif line.startswith("stat::number_of_executed_units:"):
+            result.inputs = int(line.split(":")[-1])
+        elif line.startswith("stat::peak_rss_mb:"):
+            result.peak_rss_mib = int(line.split(":")[-1])
+        elif line.startswith(f"  {t.name} input ") or "ERROR: libFuzzer" in line or "==ERROR" in line:
+            result.failures.append(line.strip())
+        if "pulse" in line or "DONE" in line or line.startswith(("atheris:", "  ", "INFO: seed", "ERROR")):
+            print(f"  {line.rstrip()}", flush=True)
+    result.exit_status = proc.wait()
+    result.seconds = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    result.cpu_seconds = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    if result.exit_status != 0 and not result.failures:
+        result.failures.append(f"{t.name}: atheris exited with status {result.exit_status}")
+    return result
+
+
 def write_seeds() -> None:
     for t in TARGETS.values():
         if t.seeds is None:
@@ -890,6 +1011,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--write-seeds", action="store_true")
     parser.add_argument("--json", metavar="FILE", help="append each target's result as a JSON line")
+    parser.add_argument("--engine", choices=("own", "atheris"), default="own",
+                        help="own: the seeded mutator (default); atheris: coverage-guided (pip install atheris)")
+    parser.add_argument("--max-time", type=int, default=0, help="atheris: stop after this many seconds (0: no limit)")
+    parser.add_argument("--rss-limit-mib", type=int, default=2048, help="atheris: libFuzzer's -rss_limit_mb")
+    parser.add_argument("--atheris-worker", metavar="TARGET", help=argparse.SUPPRESS)
+    argv = sys.argv[1:] if argv is None else argv
+    if "--atheris-worker" in argv:  # the child of --engine atheris; libFuzzer's flags after "--"
+        cut = argv.index("--")
+        ours = parser.parse_args(argv[:cut])
+        _atheris_worker(ours.atheris_worker, argv[cut + 1:], ours.time_limit)
+        return 0
     args = parser.parse_args(argv)
     if args.list:
         for t in TARGETS.values():
@@ -909,6 +1041,24 @@ def main(argv: list[str] | None = None) -> int:
         print("no failure")
         return 0
     failed = False
+    if args.engine == "atheris":
+        try:
+            import atheris  # noqa: F401
+        except ImportError:
+            parser.error("--engine atheris needs atheris: .venv/bin/pip install atheris")
+        for name in names:
+            ares = run_atheris(TARGETS[name], args.inputs, max_time=args.max_time, time_limit=args.time_limit,
+                               rss_limit_mib=args.rss_limit_mib)
+            print(ares.line(), flush=True)
+            failed |= bool(ares.failures)
+            if args.json:
+                with open(args.json, "a") as fh:
+                    fh.write(json.dumps({"target": name, "engine": "atheris", "inputs": ares.inputs,
+                                         "seconds": round(ares.seconds, 1), "cpu_seconds": round(ares.cpu_seconds, 1),
+                                         "setup_cpu_seconds": ares.setup_cpu_seconds,
+                                         "growth": ares.growth, "peak_rss_mib": ares.peak_rss_mib,
+                                         "exit_status": ares.exit_status, "failures": ares.failures}) + "\n")
+        return 1 if failed else 0
     for name in names:
         result = run_target(TARGETS[name], args.inputs, args.seed, time_limit=args.time_limit,
                             mem_every=args.mem_every, peak_mib=args.peak_mib,

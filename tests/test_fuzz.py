@@ -77,3 +77,32 @@ def test_an_undocumented_exception_and_a_hang_are_failures(tmp_path, monkeypatch
     slow = fuzz.Target("hangs", hangs, (), "framing")
     result = fuzz.run_target(slow, 1, 1, time_limit=0.2)
     assert len(result.failures) == 1 and "Hang" in result.failures[0]
+
+
+def test_the_atheris_engine_runs_a_target_under_coverage_and_the_coverage_grows():
+    """``--engine atheris`` (libFuzzer in a child process, the target's modules instrumented):
+    a short run executes what it was asked, from the corpus, and finds new edges."""
+    pytest.importorskip("atheris")  # in the dev extra; the own engine above needs nothing
+    result = fuzz.run_atheris(fuzz.TARGETS["framing"], 400, time_limit=5.0)
+    assert result.failures == [] and result.exit_status == 0
+    assert result.inputs == 400
+    first, last = result.growth[0], result.growth[-1]
+    assert last[1] > first[1] and last[2] > first[2]  # cov (edges) and ft (features) grew
+    assert 0 < result.setup_cpu_seconds < result.cpu_seconds
+
+
+def test_the_atheris_engine_saves_a_failing_input_with_the_command_that_reruns_it():
+    """The same rules as the own engine: an input over the CPU bound (here every input: the
+    bound is 10 microseconds) is a failure, saved where --reproduce runs it."""
+    pytest.importorskip("atheris")
+    result = fuzz.run_atheris(fuzz.TARGETS["output_url"], 100, time_limit=0.00001)
+    assert result.exit_status != 0
+    saved = [f for f in result.failures if "--reproduce" in f]
+    assert saved and "Hang" in saved[0]
+    path = fuzz.ROOT / saved[0].split("saved ", 1)[1].split(";", 1)[0]
+    try:
+        assert path.is_file() and path.stat().st_size <= fuzz.MAX_INPUT
+    finally:
+        path.unlink()
+        for artifact in fuzz.FAILURES.glob("atheris-output_url-*"):  # libFuzzer's own copy
+            artifact.unlink()
