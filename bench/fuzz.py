@@ -5,6 +5,7 @@
     .venv/bin/python bench/fuzz.py --list
     .venv/bin/python bench/fuzz.py descriptor --reproduce FILE   # run one saved input
     .venv/bin/python bench/fuzz.py --write-seeds           # rebuild tests/data/corpus/*/seed-*
+    .venv/bin/python bench/fuzz.py framing --engine atheris --inputs 100000 --max-time 600
 
 Each target is a function taking ``bytes``.  Input ``i`` of a run is made by
 ``random.Random(f"{seed}:{target}:{i}")`` from the target's corpus (files
@@ -26,14 +27,23 @@ A run fails (exit 1) on
   peak must stay under ``--peak-mib``; the process RSS after warm-up (the first
   10 %) must not grow by more than ``--rss-growth-mib``.
 
-Rules: a target never touches the network or the disk outside a private temp
-directory, and only documented exceptions escape it.  Adding one (the spnav
-and WebSocket endpoints, for instance) is a decorated function here, plus a
-corpus directory::
+``--engine atheris`` runs the same check functions coverage-guided instead:
+atheris (libFuzzer) in a child process, only the target's own modules
+instrumented (``Target.instrument``: the package, and websockets for the
+WebSocket endpoint), the target's corpus directory as seeds (read only: what
+libFuzzer adds goes to a new ``bench/fuzz-failures/atheris/<target>-*/``), the same
+per-input CPU bound and documented exceptions (libFuzzer's wall-clock
+``-timeout`` and ``-rss_limit_mb`` as backstops); a failing input is saved as
+above, for ``--reproduce``.  The coverage (``cov``: edges, ``ft``: features)
+is read from libFuzzer's output as it grows.
 
-    @target("spnav", allowed=(), corpus="spnav")
-    def fuzz_spnav(data: bytes) -> None:
-        conn = SpnavConnection(); conn.receive_data(data); conn.events_received()
+Rules: a target never touches the network or the disk outside a private temp
+directory, and only documented exceptions escape it.  Adding one is a
+decorated function here, plus a corpus directory::
+
+    @target("name", allowed=(SomeError,), corpus="name", seeds=make_seeds)
+    def fuzz_name(data: bytes) -> None:
+        parse(data)
 
 tests/test_fuzz.py runs every registered target for a bounded slice in the
 default tier; new targets are picked up there by themselves.
@@ -923,6 +933,7 @@ class AtherisResult:
     failures: list[str] = field(default_factory=list)
     peak_rss_mib: int = 0
     exit_status: int = 0
+    work: str = ""  # libFuzzer's additions to the corpus
 
     def line(self) -> str:
         cov, ft = (self.growth[-1][1], self.growth[-1][2]) if self.growth else (0, 0)
@@ -935,15 +946,19 @@ class AtherisResult:
 
 
 def run_atheris(t: Target, inputs: int, *, max_time: int = 0, time_limit: float = 1.0,
-                rss_limit_mib: int = 2048) -> AtherisResult:
+                rss_limit_mib: int = 2048, work: Path | None = None) -> AtherisResult:
     """``bench/fuzz.py TARGET --engine atheris``: the worker in a child process, its libFuzzer
-    output read for coverage (``cov``: edges, ``ft``: features) as it grows."""
+    output read for coverage (``cov``: edges, ``ft``: features) as it grows.  Each run starts
+    from the repository's corpus alone, its additions in a new directory (``work``), so runs
+    compare and two of them never share one."""
     import re
     import subprocess
 
-    work = ATHERIS_WORK / t.name
-    work.mkdir(parents=True, exist_ok=True)
     FAILURES.mkdir(parents=True, exist_ok=True)
+    if work is None:
+        ATHERIS_WORK.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f"{t.name}-", dir=ATHERIS_WORK))
+    work.mkdir(parents=True, exist_ok=True)
     corpus = CORPUS / t.corpus
     # New inputs go to the first directory (work), the repository's corpus is read only.
     # libFuzzer's -timeout is wall time: a backstop on a loaded machine for the CPU bound.
@@ -954,7 +969,7 @@ def run_atheris(t: Target, inputs: int, *, max_time: int = 0, time_limit: float 
         args.append(f"-max_total_time={max_time}")
     cmd = [sys.executable, str(Path(__file__).resolve()), "--atheris-worker", t.name,
            "--time-limit", str(time_limit), "--", *args]
-    result = AtherisResult(t.name)
+    result = AtherisResult(t.name, work=str(work))
     pulse = re.compile(r"^#(\d+)\s+(?:INITED|NEW|REDUCE|pulse|DONE)\s+cov: (\d+) ft: (\d+) corp: (\d+)")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
@@ -1057,7 +1072,8 @@ def main(argv: list[str] | None = None) -> int:
                                          "seconds": round(ares.seconds, 1), "cpu_seconds": round(ares.cpu_seconds, 1),
                                          "setup_cpu_seconds": ares.setup_cpu_seconds,
                                          "growth": ares.growth, "peak_rss_mib": ares.peak_rss_mib,
-                                         "exit_status": ares.exit_status, "failures": ares.failures}) + "\n")
+                                         "exit_status": ares.exit_status, "work": ares.work,
+                                         "failures": ares.failures}) + "\n")
         return 1 if failed else 0
     for name in names:
         result = run_target(TARGETS[name], args.inputs, args.seed, time_limit=args.time_limit,
