@@ -82,7 +82,7 @@ from arcball_hid.hidspec.descriptor import ReportDescriptor  # noqa: E402
 from arcball_hid.hidspec.recording import Recording  # noqa: E402
 from arcball_hid.outputs import open_output  # noqa: E402
 from arcball_hid.outputs.base import Output  # noqa: E402
-from arcball_hid.reports import RawReport  # noqa: E402
+from arcball_hid.reports import Orientation, RawReport  # noqa: E402
 from arcball_hid.sources import open_source  # noqa: E402
 from arcball_hid.sources.base import split_url  # noqa: E402
 
@@ -423,9 +423,6 @@ class _WebController:
     tests/helpers/sockets.py has): what the daemon's sessions need behind them."""
 
     def __init__(self) -> None:
-        from arcball_hid.reports import Orientation
-
-        self._orientation = Orientation
         self.table = {n: Orientation(t_us=0, device=n, q=(1.0, 0.0, 0.0, 0.0)) for n in ("web", "ball")}
 
     def device_names(self) -> list[str]:
@@ -435,7 +432,7 @@ class _WebController:
         return self.table[device]
 
     def set_orientation(self, device: str, q):
-        o = self._orientation(t_us=self.table[device].t_us, device=device, q=tuple(q))
+        o = Orientation(t_us=self.table[device].t_us, device=device, q=tuple(q))
         self.table[device] = o
         return o
 
@@ -590,7 +587,8 @@ def fuzz_websocket(data: bytes) -> None:
         logging.disable(was)
     assert not web.loop_errors, web.loop_errors.pop()
     assert not web.server.sessions and not endpoint.connections, "a session outlived its connection"
-    assert not web.loop._scheduled, "a timer outlived its connection"  # noqa: SLF001
+    # (a cancelled timer stays in the loop's heap until its time comes: only live ones count)
+    assert not [h for h in web.loop._scheduled if not h.cancelled()], "a timer outlived its connection"  # noqa: SLF001
     out = bytes(tcp.out)
     if not out:
         return
