@@ -27,6 +27,9 @@ Rules:
 * Other GETs are the page's files, by name from ``PAGE_FILES``; anything else
   is a 404.  Each HTTP response closes its connection (no keep-alive: the
   page is five files, fetched once).
+* The request is answered before anything a client sent behind it in the
+  same read is looked at: frames sent without waiting for the 101 are
+  answered after it, and a second pipelined request is never read.
 * Text messages larger than ``max_message_bytes`` close the connection (the
   WebSocket form of the socket's ``line_too_long``); binary messages are
   refused with close code 1003.  Nothing a peer sends raises here.
