@@ -757,6 +757,7 @@ class Result:
     failures: list[str] = field(default_factory=list)
     stopped: bool = False  # ended early (SIGTERM/Ctrl-C): ``inputs`` says how far it got
     slowest_ms: float = 0.0
+    slowest_index: int = -1  # rebuilt alone by --seed S --only I
     peak_kib: float = 0.0
     rss_start_mib: float = 0.0
     rss_end_mib: float = 0.0
@@ -848,7 +849,8 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
                 result.peak_kib = max(result.peak_kib, peak / 1024)
                 if peak > peak_mib * 2**20 and exc is None:
                     exc = MemoryError(f"peak {peak / 2**20:.1f} MiB over {peak_mib} MiB")
-            result.slowest_ms = max(result.slowest_ms, ms)
+            if ms > result.slowest_ms:
+                result.slowest_ms, result.slowest_index = ms, i
             if exc is not None:
                 result.failures.append(save_failure(t, seed, i, data, exc))
                 if len(result.failures) >= max_failures:
@@ -1088,7 +1090,8 @@ def main(argv: list[str] | None = None) -> int:
                                      "seconds": round(result.seconds, 1), "rate": round(result.rate),
                                      "cpu_seconds": round(result.cpu_seconds, 1),
                                      "cpu_rate": round(result.inputs / result.cpu_seconds) if result.cpu_seconds else 0,
-                                     "slowest_ms": round(result.slowest_ms, 2), "peak_kib": round(result.peak_kib),
+                                     "slowest_ms": round(result.slowest_ms, 2), "slowest_index": result.slowest_index,
+                                     "peak_kib": round(result.peak_kib),
                                      "rss_mib": [round(result.rss_start_mib), round(result.rss_end_mib)],
                                      "failures": result.failures}) + "\n")
         if result.stopped:
