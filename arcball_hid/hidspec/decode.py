@@ -14,7 +14,8 @@ What becomes what (usages as in the HID Usage Tables, see ``usages.py``):
   Collection, kernel rules) goes into ``AxisInfo.resolution_multiplier`` and the
   values stay in the high-resolution units the device sends.
 * Z, Rx, Ry, Rz, Slider, Dial, and absolute Wheel/AC Pan -> ``dial0``, ``dial1``...
-  in descriptor order (a SpaceMouse's X/Y are ``dx``/``dy``, Z..Rz are dials).
+  in descriptor order (a SpaceMouse's X/Y are ``dx``/``dy``, Z..Rz are dials), at
+  most ``MAX_DIALS`` (64, the kernel's ABS_CNT); later ones are listed in ``.ignored``.
 * Button page usages -> ``buttons`` (Variable bits or Array indexes).  A
   digitizer without any Button usage gets its first Tip Switch as button 1.
 
@@ -54,6 +55,10 @@ from arcball_hid.reports import AxisInfo, PointerReport, RawReport
 NAMED_AXES = ("dx", "dy", "wheel", "hwheel", "x", "y")
 DIAL_USAGES = frozenset({hut.GD_Z, hut.GD_RX, hut.GD_RY, hut.GD_RZ, hut.GD_SLIDER, hut.GD_DIAL})
 MAX_FIELD_BITS = 32  # the kernel's hid_field_extract limit too
+# Dials decoded per device: the kernel's ABS_CNT (hid-input gives each absolute usage an
+# ABS_* code and ignores those past the last).  Each dial is generated code, and one
+# Variable item can declare 12288 of them: a 20-byte descriptor cost 2 s and 93 MiB.
+MAX_DIALS = 64
 
 # PointerReport is frozen and slotted; its generated __init__ (keyword handling,
 # object.__setattr__ per field) costs more than the whole decode.  Setting the
@@ -213,6 +218,9 @@ class PointerDecoder:
                     elif kind == "tip":
                         tips.setdefault(rid, Control("buttons", rid, offset, f.size, f.signed, u, button=1))
                     elif kind == "dial":
+                        if len(self._dials) >= MAX_DIALS:
+                            self._refuse(f, f"dials past the {MAX_DIALS}th are not decoded (the kernel's ABS_CNT)")
+                            continue
                         name = f"dial{len(self._dials)}"
                         self._dials.append(name)
                         self.axes[name] = self._axis_info(name, f, mult)

@@ -1,4 +1,5 @@
-"""Work bounded by the descriptor: a field's usages are described once, and the kernel's field cap.
+"""Work bounded by the descriptor: a field's usages are described once, and the kernel's caps on
+fields per report (HID_MAX_FIELDS) and absolute axes (ABS_CNT: dials).
 
 The descriptor in tests/data/corpus/descriptor/finding-slow-bd273e3f014f.bin
 (231 bytes, found by bench/fuzz.py) declares one input field with 5135 usages
@@ -72,3 +73,26 @@ def test_the_field_limit_is_per_report():
     two = _report_with_fields(200, report_id=2)
     desc = ReportDescriptor.from_bytes(one + two)
     assert [len(r.fields) for r in desc.input_reports.values()] == [200, 200]
+
+
+def _dials(count: int) -> bytes:
+    """One Variable input item declaring ``count`` one-bit Dial controls (20 bytes for any count)."""
+    return bytes([0x05, 0x01, 0x09, 0x08, 0xa1, 0x01, 0x15, 0x00, 0x25, 0x01, 0x75, 0x01,
+                  0x96, count & 0xFF, count >> 8, 0x09, 0x37, 0x81, 0x02, 0xc0])
+
+
+def test_dials_past_the_kernels_abs_cnt_are_refused_not_compiled():
+    assert decode.MAX_DIALS == 64  # include/uapi/linux/input-event-codes.h: ABS_CNT
+    decoder = PointerDecoder(_dials(12288))  # the kernel's HID_MAX_USAGES controls in one item
+    assert decoder._dials == [f"dial{i}" for i in range(64)]
+    assert [n for n in decoder.axes if n.startswith("dial")] == decoder._dials
+    assert len(decoder.controls[0]) == 64
+    assert decoder.ignored == ["report 0: 12288 x 1-bit Dial (Data,Var,Abs): dials past the 64th are not decoded "
+                               "(the kernel's ABS_CNT)"]
+
+
+def test_up_to_the_limit_every_dial_is_decoded():
+    decoder = PointerDecoder(_dials(64))
+    assert len(decoder._dials) == 64 and decoder.ignored == []
+    report = decoder.decode_bytes(b"\xff" * 8, 0)
+    assert report is not None and report.dials == (1,) * 64
