@@ -5,6 +5,7 @@
     .venv/bin/python bench/fuzz.py --list
     .venv/bin/python bench/fuzz.py descriptor --reproduce FILE   # run one saved input
     .venv/bin/python bench/fuzz.py --write-seeds           # rebuild tests/data/corpus/*/seed-*
+    .venv/bin/python bench/fuzz.py framing --engine atheris --inputs 100000 --max-time 600
 
 Each target is a function taking ``bytes``.  Input ``i`` of a run is made by
 ``random.Random(f"{seed}:{target}:{i}")`` from the target's corpus (files
@@ -26,14 +27,23 @@ A run fails (exit 1) on
   peak must stay under ``--peak-mib``; the process RSS after warm-up (the first
   10 %) must not grow by more than ``--rss-growth-mib``.
 
-Rules: a target never touches the network or the disk outside a private temp
-directory, and only documented exceptions escape it.  Adding one (the spnav
-and WebSocket endpoints, for instance) is a decorated function here, plus a
-corpus directory::
+``--engine atheris`` runs the same check functions coverage-guided instead:
+atheris (libFuzzer) in a child process, only the target's own modules
+instrumented (``Target.instrument``: the package, and websockets for the
+WebSocket endpoint), the target's corpus directory as seeds (read only: what
+libFuzzer adds goes to a new ``bench/fuzz-failures/atheris/<target>-*/``), the same
+per-input CPU bound and documented exceptions (libFuzzer's wall-clock
+``-timeout`` and ``-rss_limit_mb`` as backstops); a failing input is saved as
+above, for ``--reproduce``.  The coverage (``cov``: edges, ``ft``: features)
+is read from libFuzzer's output as it grows.
 
-    @target("spnav", allowed=(), corpus="spnav")
-    def fuzz_spnav(data: bytes) -> None:
-        conn = SpnavConnection(); conn.receive_data(data); conn.events_received()
+Rules: a target never touches the network or the disk outside a private temp
+directory, and only documented exceptions escape it.  Adding one is a
+decorated function here, plus a corpus directory::
+
+    @target("name", allowed=(SomeError,), corpus="name", seeds=make_seeds)
+    def fuzz_name(data: bytes) -> None:
+        parse(data)
 
 tests/test_fuzz.py runs every registered target for a bounded slice in the
 default tier; new targets are picked up there by themselves.
@@ -42,13 +52,16 @@ default tier; new targets are picked up there by themselves.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import random
 import resource
 import signal
+import struct
 import sys
 import tempfile
 import time
@@ -69,7 +82,7 @@ from arcball_hid.hidspec.descriptor import ReportDescriptor  # noqa: E402
 from arcball_hid.hidspec.recording import Recording  # noqa: E402
 from arcball_hid.outputs import open_output  # noqa: E402
 from arcball_hid.outputs.base import Output  # noqa: E402
-from arcball_hid.reports import RawReport  # noqa: E402
+from arcball_hid.reports import Orientation, RawReport  # noqa: E402
 from arcball_hid.sources import open_source  # noqa: E402
 from arcball_hid.sources.base import split_url  # noqa: E402
 
@@ -91,6 +104,7 @@ class Target:
     dictionary: tuple[bytes, ...] = ()
     seeds: Callable[[], dict[str, bytes]] | None = None
     ci_inputs: int = 500  # the default tier's slice (tests/test_fuzz.py): about a second here
+    instrument: tuple[str, ...] = ("arcball_hid",)  # what --engine atheris measures coverage of
 
 
 TARGETS: dict[str, Target] = {}
@@ -98,10 +112,10 @@ TARGETS: dict[str, Target] = {}
 
 def target(name: str, *, allowed: tuple[type[BaseException], ...] = (), corpus: str | None = None,
            dictionary: tuple[bytes, ...] = (), seeds: Callable[[], dict[str, bytes]] | None = None,
-           ci_inputs: int = 500):
+           ci_inputs: int = 500, instrument: tuple[str, ...] = ("arcball_hid",)):
     """Register ``fn(data: bytes)`` as fuzz target ``name`` (see the module docstring)."""
     def register(fn: Callable[[bytes], None]) -> Callable[[bytes], None]:
-        TARGETS[name] = Target(name, fn, allowed, corpus or name, dictionary, seeds, ci_inputs)
+        TARGETS[name] = Target(name, fn, allowed, corpus or name, dictionary, seeds, ci_inputs, instrument)
         return fn
     return register
 
@@ -351,6 +365,325 @@ def fuzz_wire_client(data: bytes) -> None:
             assert str(exc)
 
 
+# -- the WebSocket endpoint: arcball_hid/outputs/web.py, driven as the daemon runs it, without sockets
+
+_WEB_HOST, _WEB_PORT = "127.0.0.1", 8765
+_WEB_ORIGIN = f"http://{_WEB_HOST}:{_WEB_PORT}"
+# What Chromium 120 sends for ``new WebSocket("ws://127.0.0.1:8765/ws")`` from the endpoint's own
+# page (its header order and values), with RFC 6455's example key.
+_CHROMIUM_UPGRADE = (
+    f"GET /ws HTTP/1.1\r\nHost: {_WEB_HOST}:{_WEB_PORT}\r\nConnection: Upgrade\r\nPragma: no-cache\r\n"
+    "Cache-Control: no-cache\r\nUser-Agent: Mozilla/5.0 (X11; Linux x86_64) AppleWebKit/537.36 (KHTML, like Gecko) "
+    f"Chrome/120.0.0.0 Safari/537.36\r\nUpgrade: websocket\r\nOrigin: {_WEB_ORIGIN}\r\n"
+    "Sec-WebSocket-Version: 13\r\nAccept-Encoding: gzip, deflate, br\r\nAccept-Language: en-US,en;q=0.9\r\n"
+    "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+    "Sec-WebSocket-Extensions: permessage-deflate; client_max_window_bits\r\n\r\n"
+).encode()
+# RFC 6455 section 1.2's example request, as printed there (another Origin: refused with 403).
+_RFC6455_UPGRADE = (b"GET /chat HTTP/1.1\r\nHost: server.example.com\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                    b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nOrigin: http://example.com\r\n"
+                    b"Sec-WebSocket-Protocol: chat, superchat\r\nSec-WebSocket-Version: 13\r\n\r\n")
+
+
+def _client_frame(opcode, data: bytes, fin: bool = True) -> bytes:
+    """A client's (masked) frame.  A fixed mask, where a browser draws one per frame: the seed
+    files then stay the same on every rebuild."""
+    mask = b"\x37\xfa\x21\x3d"
+    header = bytearray([(0x80 if fin else 0) | opcode, 0x80 | len(data)] if len(data) < 126 else
+                       [(0x80 if fin else 0) | opcode, 0x80 | 126, len(data) >> 8, len(data) & 0xFF])
+    return bytes(header) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data))
+
+
+def _websocket_seeds() -> dict[str, bytes]:
+    from websockets.frames import Opcode
+
+    text = lambda obj: _client_frame(Opcode.TEXT, json.dumps(obj, separators=(",", ":")).encode())  # noqa: E731
+    page = [text({"cmd": "subscribe", "id": 1}), text({"cmd": "status", "id": 2}), text({"cmd": "get", "id": 3}),
+            text({"cmd": "drag", "phase": "begin", "x": 0.1, "y": -0.2, "buttons": 1}),
+            text({"cmd": "drag", "phase": "move", "x": 0.3, "y": -0.1, "buttons": 1}),
+            text({"cmd": "drag", "phase": "end", "x": 0.3, "y": -0.1, "buttons": 0}),
+            text({"cmd": "set", "q": [1, 0, 0, 0], "id": 4}), text({"cmd": "reset", "id": 5}),
+            text({"cmd": "ping", "id": 6})]
+    return {
+        "chromium-session": _CHROMIUM_UPGRADE + b"".join(page) + _client_frame(Opcode.PING, b"hi")
+        + _client_frame(Opcode.CLOSE, b"\x03\xe8"),
+        "chromium-fragmented-binary": _CHROMIUM_UPGRADE + _client_frame(Opcode.TEXT, b'{"cmd":"pi', fin=False)
+        + _client_frame(Opcode.CONT, b'ng","id":7}') + _client_frame(Opcode.BINARY, b"\x00\x01"),
+        "chromium-bad-json": _CHROMIUM_UPGRADE + _client_frame(Opcode.TEXT, b'{"cmd":"set","q":[1e999,0,0,0]}')
+        + _client_frame(Opcode.TEXT, b"[1,2]\n{\"cmd\":\"nope\"}") + _client_frame(Opcode.TEXT, b"x" * 300),
+        "rfc6455-example": _RFC6455_UPGRADE + text({"cmd": "ping"}),
+        "page-files": (f"GET / HTTP/1.1\r\nHost: {_WEB_HOST}:{_WEB_PORT}\r\nAccept: text/html\r\n\r\n"
+                       f"GET /favicon.ico HTTP/1.1\r\nHost: {_WEB_HOST}\r\n\r\n").encode(),
+        "not-found": f"GET /../pyproject.toml HTTP/1.1\r\nHost: {_WEB_HOST}:{_WEB_PORT}\r\n\r\n".encode(),
+    }
+
+
+class _WebController:
+    """The smallest real ``service.server.Controller`` (a table of orientations, as
+    tests/helpers/sockets.py has): what the daemon's sessions need behind them."""
+
+    def __init__(self) -> None:
+        self.table = {n: Orientation(t_us=0, device=n, q=(1.0, 0.0, 0.0, 0.0)) for n in ("web", "ball")}
+
+    def device_names(self) -> list[str]:
+        return list(self.table)
+
+    def orientation(self, device: str):
+        return self.table[device]
+
+    def set_orientation(self, device: str, q):
+        o = Orientation(t_us=self.table[device].t_us, device=device, q=tuple(q))
+        self.table[device] = o
+        return o
+
+    def reset(self, device: str):
+        return self.set_orientation(device, (1.0, 0.0, 0.0, 0.0))
+
+    def status(self) -> dict:
+        return {"devices": [{"name": n, "connected": True} for n in self.table]}
+
+    def drag(self, device, x: float, y: float, buttons: int) -> str:
+        name = device if device is not None else "web"
+        if name != "web":
+            raise ValueError(f"{name} is not a web device")
+        return name
+
+
+class _MemoryTransport(asyncio.Transport):
+    """The TCP transport under ``WebConnection``, in memory: what the daemon writes is kept."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.out = bytearray()
+        self.closed = False
+        self.reading = True
+
+    def write(self, data) -> None:
+        if not self.closed:
+            self.out += data
+
+    def close(self) -> None:
+        self.closed = True
+
+    def abort(self) -> None:
+        self.closed = True
+
+    def is_closing(self) -> bool:
+        return self.closed
+
+    def get_extra_info(self, name, default=None):
+        return ("127.0.0.1", 40000) if name == "peername" else default
+
+    def set_write_buffer_limits(self, high=None, low=None) -> None:
+        return None
+
+    def get_write_buffer_size(self) -> int:
+        return 0
+
+    def pause_reading(self) -> None:
+        self.reading = False
+
+    def resume_reading(self) -> None:
+        self.reading = True
+
+    def is_reading(self) -> bool:
+        return self.reading
+
+
+class _Web:
+    """One daemon-side set-up for the whole run (building a Server per input would dominate)."""
+
+    def __init__(self) -> None:
+        from arcball_hid.outputs.web import WebEndpoint, default_origins
+        from arcball_hid.service.server import ClientSession, Limits, Server
+
+        self.loop = asyncio.new_event_loop()
+        self.loop_errors: list[dict] = []
+        self.loop.set_exception_handler(lambda _loop, context: self.loop_errors.append(context))
+        # A clock that stands still and buckets no input empties: no reply waits for real time.
+        self.server = Server(_WebController(), max_line_bytes=4096, clock_ns=lambda: 0,
+                             limits=Limits(command_burst=1 << 30, subscribe_burst=1 << 30))
+        self.endpoints = []
+        for control in (False, True):  # [web] allow_control off (the default) and on
+            sessions = self.server.endpoint(f"web-{control}", lambda _t, c=control: c)
+            ep = WebEndpoint(_WEB_HOST, _WEB_PORT, lambda s=sessions: ClientSession(self.server, s),
+                             max_message_bytes=4096)
+            ep.origins = [*default_origins(_WEB_HOST, _WEB_PORT), None]  # what start() sets after binding
+            self.endpoints.append(ep)
+
+
+_WEB: list[_Web] = []
+
+
+async def _web_drive(conn, tcp: _MemoryTransport, chunks: list[bytes]) -> None:
+    conn.connection_made(tcp)
+    try:
+        for chunk in chunks:
+            if tcp.closed:
+                break
+            conn.data_received(chunk)
+            for _ in range(8):  # the sessions serve their commands from call_soon: let them run
+                await asyncio.sleep(0)
+        if not tcp.closed:
+            conn.eof_received()
+    finally:
+        conn.connection_lost(None)  # as asyncio does after a protocol's exception too
+    for _ in range(4):
+        await asyncio.sleep(0)
+
+
+def _server_frames(data: bytes) -> list:
+    """Parse what the daemon sent after its 101 as server frames (unmasked)."""
+    from websockets.frames import Frame
+    from websockets.streams import StreamReader
+
+    reader = StreamReader()
+    reader.feed_data(data)
+    reader.feed_eof()
+    frames = []
+    while reader.buffer:
+        parser = Frame.parse(reader.read_exact, mask=False)
+        try:
+            next(parser)
+        except StopIteration as done:
+            frames.append(done.value)
+            continue
+        raise AssertionError(f"the daemon sent a truncated frame after {len(frames)} whole ones")
+    return frames
+
+
+_WEB_TOKENS = (b"\r\n", b"\r\n\r\n", b"GET /ws HTTP/1.1\r\n", b"Origin: ", b"Origin: null\r\n", b"http://localhost:8765",
+               b"Upgrade: websocket\r\n", b"Connection: Upgrade\r\n", b"Sec-WebSocket-Version: 13\r\n",
+               b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n", b"Host: ", b"\x81\x85", b"\x81\xfe\x10\x00",
+               b"\x82\x80", b"\x88\x82", b"\x89\x80", b"\x01\x80", b"\x80\x80", b"\xff\xff\xff\xff",
+               b'{"cmd":"', b'"id":', b"drag", b"subscribe")
+
+
+_WEB_STATUSES = (200, 204, 400, 403, 404, 405, 414, 426, 431, 505)
+
+
+# websockets too: its HTTP and frame parsers are most of what this input reaches.
+@target("websocket", dictionary=_WEB_TOKENS, seeds=_websocket_seeds, instrument=("arcball_hid", "websockets"))
+def fuzz_websocket(data: bytes) -> None:
+    """The daemon's WebSocket endpoint (``outputs.web.WebConnection`` over websockets' sans-I/O
+    ``ServerProtocol``, each session the socket server's real ``ClientSession``) fed what a
+    client sends, in two reads: nothing escapes; a refused request is a 4xx and a close, never a
+    500 (a 4xx, or websockets' 505 for an HTTP version it does not speak); after a 101 the daemon sends only whole frames, every text one a JSON object; every
+    session is detached again and nothing is left scheduled."""
+    from arcball_hid.outputs.web import WebConnection
+
+    if not _WEB:
+        _WEB.append(_Web())
+    web = _WEB[0]
+    endpoint = web.endpoints[data[0] & 1 if data else 0]
+    cut = data[0] % (len(data) + 1) if data else 0
+    conn, tcp = WebConnection(endpoint), _MemoryTransport()
+    # web.py logs each refusal (a warning): a million of them would be the run's output.
+    was = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)
+    try:
+        web.loop.run_until_complete(_web_drive(conn, tcp, [data[:cut], data[cut:]]))
+    finally:
+        logging.disable(was)
+    assert not web.loop_errors, web.loop_errors.pop()
+    assert not web.server.sessions and not endpoint.connections, "a session outlived its connection"
+    # (a cancelled timer stays in the loop's heap until its time comes: only live ones count)
+    assert not [h for h in web.loop._scheduled if not h.cancelled()], "a timer outlived its connection"  # noqa: SLF001
+    out = bytes(tcp.out)
+    if not out:
+        return
+    assert out.startswith(b"HTTP/1.1 "), out[:40]
+    head, _, rest = out.partition(b"\r\n\r\n")
+    status = int(head[9:12])
+    assert status != 500, head.decode("latin-1")
+    if status != 101:
+        # An HTTP answer (a page file, or a request refused by web.py or websockets: bad
+        # request, origin, method, URI or headers too long, no upgrade, HTTP version), and
+        # the connection closes after it.
+        assert tcp.closed and status in _WEB_STATUSES, head.decode("latin-1")
+        return
+    frames = _server_frames(rest)
+    from websockets.frames import Opcode
+
+    for frame in frames:
+        if frame.opcode is Opcode.TEXT:
+            assert isinstance(json.loads(frame.data), dict)
+        else:
+            assert frame.opcode in (Opcode.CLOSE, Opcode.PONG), frame.opcode
+
+
+# -- the spnav endpoint: arcball_hid/spnav_protocol.py's server side
+
+def _spnav_seeds() -> dict[str, bytes]:
+    """Protocol 0 and 1 requests built by the module's own encoders (the libspnav captures,
+    bench/capture_spnav_requests.py, are in the corpus beside these)."""
+    from arcball_hid import spnav_protocol as sp
+
+    magic = struct.pack("=i", sp.REQ_TAG | sp.REQ_CHANGE_PROTO | 1)
+    req = lambda r, *d: sp.encode_unit(sp.REQ_TAG | r, *d)  # noqa: E731
+    name = sp.encode_string(sp.REQ_TAG | sp.Req.SET_NAME, "blender (arcball-hid seed)")
+    return {
+        "v0-floats": struct.pack("=3f", 1.0, 2.5, float("nan")),
+        "v1-queries": magic + name + b"".join(req(r) for r in (sp.Req.DEV_NAME, sp.Req.DEV_PATH, sp.Req.DEV_NAXES,
+                                                               sp.Req.DEV_NBUTTONS, sp.Req.DEV_USBID, sp.Req.DEV_TYPE,
+                                                               sp.Req.GET_SENS, sp.Req.GET_EVMASK)),
+        "v1-config": magic + req(sp.Req.SET_SENS, sp.float_bits(2.0)) + req(sp.Req.SET_EVMASK, 0x3f)
+        + req(sp.Req.SCFG_SENS_AXIS, *(sp.float_bits(0.5) for _ in range(6)))
+        + req(sp.Req.SCFG_AXISMAP, 3, 5) + req(sp.Req.SCFG_BNMAP, 70, 1) + req(sp.Req.GCFG_AXISMAP, -1)
+        + req(sp.Req.SCFG_SWAPYZ, 1) + req(sp.Req.CFG_RESET) + req(0x7FFF, 1, 2, 3),
+        "v1-higher": struct.pack("=i", sp.REQ_TAG | sp.REQ_CHANGE_PROTO | 9) + req(sp.Req.GET_EVMASK),
+    }
+
+
+@target("spnav", corpus="spnav", dictionary=(b"\x01\x55\xaa\x7f", b"\x00\x00\xaa\x7f", b"\x00\x10\xaa\x7f",
+                                             b"\x03\x10\xaa\x7f", b"\x00\x20\xaa\x7f", b"\x08\x30\xaa\x7f",
+                                             b"\x0a\x30\xaa\x7f", b"\x00\x40\xaa\x7f", b"\x00\x00\xc0\x7f",
+                                             b"\xff\xff\xff\xff", b"\x00\x00\x01\x00", b"\x00" * 32),
+        seeds=_spnav_seeds)
+def fuzz_spnav(data: bytes) -> None:
+    """``SpnavConnection`` (one libspnav client) fed in three reads, motion and buttons pushed
+    between them, as outputs/spnav.py runs it: nothing raises; what it sends is whole 32-byte
+    units after at most one 4-byte handshake answer; replies stay bounded (or ``overflowed``
+    tells the adapter to close); the name stays within MAX_STRING; events within max_events."""
+    from arcball_hid import spnav_protocol as sp
+
+    answers = sp.DeviceAnswers("ball (fuzz)", "sim", 6, 3, (0x1209, 0xAB01), 0) if not data or data[0] & 1 \
+        else sp.DeviceAnswers(None, None, None, None, None, None)
+    late = bool(data) and data[0] & 2  # the handshake arriving after libspnav's deadline
+    conn = sp.SpnavConnection(lambda: answers, sp.SharedConfig(), max_events=8, connected_at=0.0)
+    n = len(data)
+    a = data[0] % (n + 1) if data else 0
+    b = a + (data[-1] % (n - a + 1) if data else 0)
+    magic = (sp.REQ_TAG | sp.REQ_CHANGE_PROTO) & 0xFFFFFF00
+    t_us = 0
+    for i, chunk in enumerate((data[:a], data[a:b], data[b:])):
+        now = (0.5 if late else 0.0) + 0.01 * i  # host seconds since the accept
+        proto = conn.proto
+        conn.receive_data(chunk, now)
+        replies = conn.data_to_send(max_events=0)
+        assert conn.overflowed or len(replies) <= sp.MAX_REPLY_BYTES, len(replies)
+        if conn.overflowed:
+            break  # the adapter closes it
+        # In protocol 0 each handshake word is answered with one 4-byte word (spacenavd
+        # takes the magic in any word of protocol 0); everything else is 32-byte units.
+        # The answer's low byte is the protocol from then on.
+        k = 0
+        while proto == 0 and len(replies) - k >= 4 and struct.unpack_from("=i", replies, k)[0] & 0xFFFFFF00 == magic:
+            proto = replies[k] if sys.byteorder == "little" else replies[k + 3]
+            k += 4
+        assert (len(replies) - k) % sp.EVENT_SIZE == 0, (proto, len(replies), k)
+        conn.release(now)
+        for step in range(3):
+            conn.push_motion((0.5 * step, -1.0, 2.0, 0.25, 0.0, -3.5), t_us, t_us + 700)
+            t_us += 700
+        conn.push_button(i, True)
+        conn.push_stop(t_us)
+        assert conn.pending_events() <= conn.max_events + 1
+        events = conn.data_to_send()
+        assert len(events) % sp.EVENT_SIZE == 0, len(events)
+    assert len(conn.client_name.encode("utf-8", "surrogatepass")) <= sp.MAX_STRING
+
+
 # ---------------------------------------------------------------------------
 # The engine
 # ---------------------------------------------------------------------------
@@ -424,6 +757,7 @@ class Result:
     failures: list[str] = field(default_factory=list)
     stopped: bool = False  # ended early (SIGTERM/Ctrl-C): ``inputs`` says how far it got
     slowest_ms: float = 0.0
+    slowest_index: int = -1  # rebuilt alone by --seed S --only I
     peak_kib: float = 0.0
     rss_start_mib: float = 0.0
     rss_end_mib: float = 0.0
@@ -447,7 +781,7 @@ def _rss_mib() -> float:
 
 
 def _on_alarm(_signum, _frame) -> None:
-    raise Hang()
+    raise Hang("the input ran past its CPU-time limit")
 
 
 class Stopped(Exception):
@@ -478,14 +812,16 @@ def _call(t: Target, data: bytes, time_limit: float) -> BaseException | None:
     return None
 
 
-def save_failure(t: Target, seed: int, index: int, data: bytes, exc: BaseException) -> str:
+def save_failure(t: Target, seed: int | None, index: int, data: bytes, exc: BaseException) -> str:
     FAILURES.mkdir(parents=True, exist_ok=True)
     digest = hashlib.sha1(data).hexdigest()[:12]
     path = FAILURES / f"{t.name}-{digest}.bin"
     path.write_bytes(data)
     shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
-    return (f"{t.name} input {index} (seed {seed}): {type(exc).__name__}: {exc!s:.200}; saved {shown}; "
-            f"reproduce: bench/fuzz.py {t.name} --reproduce {shown} (or --seed {seed} --only {index})")
+    rebuild = f" (or --seed {seed} --only {index})" if seed is not None else ""
+    made = f"seed {seed}" if seed is not None else "atheris"
+    return (f"{t.name} input {index} ({made}): {type(exc).__name__}: {exc!s:.200}; saved {shown}; "
+            f"reproduce: bench/fuzz.py {t.name} --reproduce {shown}{rebuild}")
 
 
 def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, mem_every: int = 5000,
@@ -513,7 +849,8 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
                 result.peak_kib = max(result.peak_kib, peak / 1024)
                 if peak > peak_mib * 2**20 and exc is None:
                     exc = MemoryError(f"peak {peak / 2**20:.1f} MiB over {peak_mib} MiB")
-            result.slowest_ms = max(result.slowest_ms, ms)
+            if ms > result.slowest_ms:
+                result.slowest_ms, result.slowest_index = ms, i
             if exc is not None:
                 result.failures.append(save_failure(t, seed, i, data, exc))
                 if len(result.failures) >= max_failures:
@@ -538,6 +875,128 @@ def run_target(t: Target, inputs: int, seed: int, *, time_limit: float = 1.0, me
     if result.rss_end_mib - result.rss_start_mib > rss_growth_mib:
         result.failures.append(f"{t.name}: RSS grew {result.rss_end_mib - result.rss_start_mib:.0f} MiB after warm-up "
                                f"(bound {rss_growth_mib} MiB)")
+    return result
+
+
+# ---------------------------------------------------------------------------
+# The coverage-guided engine: atheris (libFuzzer), optional
+# ---------------------------------------------------------------------------
+
+ATHERIS_WORK = FAILURES / "atheris"  # what libFuzzer adds to the corpus: kept out of the repository
+
+
+def _atheris_worker(name: str, libfuzzer_args: list[str], time_limit: float) -> None:
+    """Runs in its own process (libFuzzer exits the process when done): the target's check under
+    atheris, its modules instrumented for coverage, the corpus directory as seeds."""
+    import importlib.util
+
+    import atheris
+
+    t0 = time.process_time()
+    instrument = TARGETS[name].instrument
+    # A fresh copy of this file and of the package, imported under instrumentation: only the
+    # target's own modules (all 6726 functions of everything loaded never finished starting).
+    for mod in [m for m in sys.modules if m.split(".")[0] in instrument]:
+        del sys.modules[mod]
+    with atheris.instrument_imports(include=list(instrument)):
+        spec = importlib.util.spec_from_file_location("bench_fuzz_atheris", __file__)
+        fresh = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = fresh
+        spec.loader.exec_module(fresh)
+        t = fresh.TARGETS[name]
+        signal.signal(signal.SIGPROF, fresh._on_alarm)  # its Hang is the one fresh._call catches
+        for data in fresh.load_corpus(t):  # the modules a target imports when first called
+            fresh._call(t, data, time_limit)
+    print(f"atheris: {name}: instrumented {', '.join(instrument)} in {time.process_time() - t0:.1f} CPU s",
+          file=sys.stderr, flush=True)
+    count = [0]
+
+    def test_one_input(data: bytes) -> None:
+        count[0] += 1
+        exc = fresh._call(t, data, time_limit)  # the same rules as the own engine
+        if exc is not None:
+            print("  " + save_failure(t, None, count[0], data, exc), file=sys.stderr, flush=True)
+            raise exc
+
+    atheris.Setup([sys.argv[0], *libfuzzer_args], test_one_input)
+    atheris.Fuzz()
+
+
+@dataclass
+class AtherisResult:
+    target: str
+    inputs: int = 0
+    seconds: float = 0.0
+    cpu_seconds: float = 0.0
+    setup_cpu_seconds: float = 0.0
+    growth: list[tuple[int, int, int, int]] = field(default_factory=list)  # (inputs, cov, ft, corpus)
+    failures: list[str] = field(default_factory=list)
+    peak_rss_mib: int = 0
+    exit_status: int = 0
+    work: str = ""  # libFuzzer's additions to the corpus
+
+    def line(self) -> str:
+        cov, ft = (self.growth[-1][1], self.growth[-1][2]) if self.growth else (0, 0)
+        first = self.growth[0] if self.growth else (0, 0, 0, 0)
+        run_cpu = self.cpu_seconds - self.setup_cpu_seconds
+        rate = self.inputs / run_cpu if run_cpu > 0 else 0.0
+        verdict = "ok" if not self.failures else f"FAILED ({len(self.failures)})"
+        return (f"{self.target:12s} atheris {self.inputs:>9d} inputs  {rate:.0f}/CPU-s (set-up {self.setup_cpu_seconds:.1f} "
+                f"CPU s)  cov {first[1]}->{cov}  ft {first[2]}->{ft}  rss {self.peak_rss_mib} MiB  {verdict}")
+
+
+def run_atheris(t: Target, inputs: int, *, max_time: int = 0, time_limit: float = 1.0,
+                rss_limit_mib: int = 2048, work: Path | None = None) -> AtherisResult:
+    """``bench/fuzz.py TARGET --engine atheris``: the worker in a child process, its libFuzzer
+    output read for coverage (``cov``: edges, ``ft``: features) as it grows.  Each run starts
+    from the repository's corpus alone, its additions in a new directory (``work``), so runs
+    compare and two of them never share one."""
+    import re
+    import subprocess
+
+    FAILURES.mkdir(parents=True, exist_ok=True)
+    if work is None:
+        ATHERIS_WORK.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f"{t.name}-", dir=ATHERIS_WORK))
+    work.mkdir(parents=True, exist_ok=True)
+    corpus = CORPUS / t.corpus
+    # New inputs go to the first directory (work), the repository's corpus is read only.
+    # libFuzzer's -timeout is wall time: a backstop on a loaded machine for the CPU bound.
+    args = [str(work), str(corpus), f"-runs={inputs}", f"-timeout={max(10, int(time_limit * 10))}",
+            f"-rss_limit_mb={rss_limit_mib}", f"-artifact_prefix={FAILURES}/atheris-{t.name}-",
+            "-print_final_stats=1", f"-max_len={MAX_INPUT}"]
+    if max_time:
+        args.append(f"-max_total_time={max_time}")
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--atheris-worker", t.name,
+           "--time-limit", str(time_limit), "--", *args]
+    result = AtherisResult(t.name, work=str(work))
+    pulse = re.compile(r"^#(\d+)\s+(?:INITED|NEW|REDUCE|pulse|DONE)\s+cov: (\d+) ft: (\d+) corp: (\d+)")
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, errors="replace")
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        if m := pulse.match(line):
+            point = tuple(int(g) for g in m.groups())
+            if not result.growth or point[1:] != result.growth[-1][1:] or "DONE" in line:
+                result.growth.append(point)  # type: ignore[arg-type]
+            result.inputs = point[0]
+        elif line.startswith("atheris: ") and "instrumented" in line:
+            result.setup_cpu_seconds = float(line.rsplit(" in ", 1)[1].split()[0])
+        elif line.startswith("stat::number_of_executed_units:"):
+            result.inputs = int(line.split(":")[-1])
+        elif line.startswith("stat::peak_rss_mb:"):
+            result.peak_rss_mib = int(line.split(":")[-1])
+        elif line.startswith(f"  {t.name} input ") or "ERROR: libFuzzer" in line or "==ERROR" in line:
+            result.failures.append(line.strip())
+        if "pulse" in line or "DONE" in line or line.startswith(("atheris:", "  ", "INFO: seed", "ERROR")):
+            print(f"  {line.rstrip()}", flush=True)
+    result.exit_status = proc.wait()
+    result.seconds = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    result.cpu_seconds = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    if result.exit_status != 0 and not result.failures:
+        result.failures.append(f"{t.name}: atheris exited with status {result.exit_status}")
     return result
 
 
@@ -567,6 +1026,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--write-seeds", action="store_true")
     parser.add_argument("--json", metavar="FILE", help="append each target's result as a JSON line")
+    parser.add_argument("--engine", choices=("own", "atheris"), default="own",
+                        help="own: the seeded mutator (default); atheris: coverage-guided (pip install atheris)")
+    parser.add_argument("--max-time", type=int, default=0, help="atheris: stop after this many seconds (0: no limit)")
+    parser.add_argument("--rss-limit-mib", type=int, default=2048, help="atheris: libFuzzer's -rss_limit_mb")
+    parser.add_argument("--atheris-worker", metavar="TARGET", help=argparse.SUPPRESS)
+    argv = sys.argv[1:] if argv is None else argv
+    if "--atheris-worker" in argv:  # the child of --engine atheris; libFuzzer's flags after "--"
+        cut = argv.index("--")
+        ours = parser.parse_args(argv[:cut])
+        _atheris_worker(ours.atheris_worker, argv[cut + 1:], ours.time_limit)
+        return 0
     args = parser.parse_args(argv)
     if args.list:
         for t in TARGETS.values():
@@ -586,6 +1056,25 @@ def main(argv: list[str] | None = None) -> int:
         print("no failure")
         return 0
     failed = False
+    if args.engine == "atheris":
+        try:
+            import atheris  # noqa: F401
+        except ImportError:
+            parser.error("--engine atheris needs atheris: .venv/bin/pip install atheris")
+        for name in names:
+            ares = run_atheris(TARGETS[name], args.inputs, max_time=args.max_time, time_limit=args.time_limit,
+                               rss_limit_mib=args.rss_limit_mib)
+            print(ares.line(), flush=True)
+            failed |= bool(ares.failures)
+            if args.json:
+                with open(args.json, "a") as fh:
+                    fh.write(json.dumps({"target": name, "engine": "atheris", "inputs": ares.inputs,
+                                         "seconds": round(ares.seconds, 1), "cpu_seconds": round(ares.cpu_seconds, 1),
+                                         "setup_cpu_seconds": ares.setup_cpu_seconds,
+                                         "growth": ares.growth, "peak_rss_mib": ares.peak_rss_mib,
+                                         "exit_status": ares.exit_status, "work": ares.work,
+                                         "failures": ares.failures}) + "\n")
+        return 1 if failed else 0
     for name in names:
         result = run_target(TARGETS[name], args.inputs, args.seed, time_limit=args.time_limit,
                             mem_every=args.mem_every, peak_mib=args.peak_mib,
@@ -601,7 +1090,8 @@ def main(argv: list[str] | None = None) -> int:
                                      "seconds": round(result.seconds, 1), "rate": round(result.rate),
                                      "cpu_seconds": round(result.cpu_seconds, 1),
                                      "cpu_rate": round(result.inputs / result.cpu_seconds) if result.cpu_seconds else 0,
-                                     "slowest_ms": round(result.slowest_ms, 2), "peak_kib": round(result.peak_kib),
+                                     "slowest_ms": round(result.slowest_ms, 2), "slowest_index": result.slowest_index,
+                                     "peak_kib": round(result.peak_kib),
                                      "rss_mib": [round(result.rss_start_mib), round(result.rss_end_mib)],
                                      "failures": result.failures}) + "\n")
         if result.stopped:
