@@ -16,8 +16,9 @@ What becomes what (usages as in the HID Usage Tables, see ``usages.py``):
 * Z, Rx, Ry, Rz, Slider, Dial, and absolute Wheel/AC Pan -> ``dial0``, ``dial1``...
   in descriptor order (a SpaceMouse's X/Y are ``dx``/``dy``, Z..Rz are dials), at
   most ``MAX_DIALS`` (64, the kernel's ABS_CNT); later ones are listed in ``.ignored``.
-* Button page usages -> ``buttons`` (Variable bits or Array indexes).  A
-  digitizer without any Button usage gets its first Tip Switch as button 1.
+* Button page usages -> ``buttons`` (Variable bits or Array indexes), at most
+  ``MAX_BUTTONS`` (256) controls and button numbers up to 256; later ones are listed in
+  ``.ignored``.  A digitizer without any Button usage gets its first Tip Switch as button 1.
 
 An axis is read from the first field that carries it in each report ID; a
 second one in the same report (the next finger of a multitouch report) is
@@ -59,6 +60,11 @@ MAX_FIELD_BITS = 32  # the kernel's hid_field_extract limit too
 # ABS_* code and ignores those past the last).  Each dial is generated code, and one
 # Variable item can declare 12288 of them: a 20-byte descriptor cost 2 s and 93 MiB.
 MAX_DIALS = 64
+# Button controls decoded per device.  Far above any real device (a SpaceMouse Enterprise
+# has 31 buttons, gaming mice about 20), and low enough that a hostile descriptor cannot
+# make each report cost milliseconds: a 64-byte one declared 49,152 button controls, 1.7 s
+# to compile and 5.3 ms a report to decode.
+MAX_BUTTONS = 256
 
 # PointerReport is frozen and slotted; its generated __init__ (keyword handling,
 # object.__setattr__ per field) costs more than the whole decode.  Setting the
@@ -183,6 +189,7 @@ class PointerDecoder:
         units: dict[str, int] = {}  # axis -> resolution multiplier of its first field
         tips: dict[int, Control] = {}
         has_buttons = False
+        button_controls = 0
         for rid, report in self.descriptor.input_reports.items():
             controls: list[Control] = []
             seen: set[str] = set()
@@ -193,9 +200,14 @@ class PointerDecoder:
                     self._refuse(f, f"{f.size}-bit values are not decoded")
                     continue
                 if f.is_array:
-                    buttons = tuple((u & 0xFFFF) if u >> 16 == hut.BUTTON else 0 for u in f.usages)
+                    buttons = tuple((u & 0xFFFF) if u >> 16 == hut.BUTTON and (u & 0xFFFF) <= MAX_BUTTONS else 0
+                                    for u in f.usages)
                     if any(buttons):
                         has_buttons = True
+                        if button_controls + f.count > MAX_BUTTONS:
+                            self._refuse(f, f"buttons past the {MAX_BUTTONS}th are not decoded")
+                            continue
+                        button_controls += f.count
                         for i in range(f.count):
                             controls.append(Control("buttons", rid, f.control_offset(i), f.size, f.signed,
                                                     f.usages[0], array=buttons, logical_min=f.logical_min))
@@ -214,6 +226,10 @@ class PointerDecoder:
                     offset = f.control_offset(i)
                     if kind == "button":
                         has_buttons = True
+                        if button_controls >= MAX_BUTTONS or (u & 0xFFFF) > MAX_BUTTONS:
+                            self._refuse(f, f"buttons past the {MAX_BUTTONS}th are not decoded")
+                            continue
+                        button_controls += 1
                         controls.append(Control("buttons", rid, offset, f.size, f.signed, u, button=u & 0xFFFF))
                     elif kind == "tip":
                         tips.setdefault(rid, Control("buttons", rid, offset, f.size, f.signed, u, button=1))

@@ -35,6 +35,7 @@ from arcball_hid.hidspec import usages as hut
 
 # Limits from the kernel (include/linux/hid.h): a descriptor that exceeds them
 # does not work on Linux either, and they bound what a hostile one can make us do.
+HID_MAX_DESCRIPTOR_SIZE = 4096  # bytes (usbhid refuses a longer one)
 HID_MAX_USAGES = 12288
 HID_MAX_FIELDS = 256  # fields with usages per report (hid_register_field: "too many fields in report")
 HID_MAX_BUFFER_SIZE = 16384  # bytes per report
@@ -347,6 +348,9 @@ class ReportDescriptor:
             raise DescriptorError(f"not a byte string: {exc}") from None
         if not raw:
             raise DescriptorError("offset 0: empty report descriptor")
+        if len(raw) > HID_MAX_DESCRIPTOR_SIZE:
+            raise DescriptorError(f"{len(raw)} bytes: a report descriptor has at most {HID_MAX_DESCRIPTOR_SIZE} "
+                                  "(the kernel's HID_MAX_DESCRIPTOR_SIZE)")
         return cls(parse_items(raw))
 
     def to_bytes(self) -> bytes:

@@ -96,3 +96,39 @@ def test_up_to_the_limit_every_dial_is_decoded():
     assert len(decoder._dials) == 64 and decoder.ignored == []
     report = decoder.decode_bytes(b"\xff" * 8, 0)
     assert report is not None and report.dials == (1,) * 64
+
+
+def _buttons(count: int, fields: int = 1) -> bytes:
+    """``fields`` Variable input items of ``count`` one-bit buttons each (usages 1..count), then
+    relative 8-bit X and Y (a pointer needs an axis)."""
+    item = bytes([0x19, 0x01, 0x2a, count & 0xFF, count >> 8, 0x15, 0x00, 0x25, 0x01, 0x75, 0x01,
+                  0x96, count & 0xFF, count >> 8, 0x81, 0x02])
+    xy = bytes([0x05, 0x01, 0x09, 0x30, 0x09, 0x31, 0x15, 0x81, 0x25, 0x7f, 0x75, 0x08, 0x95, 0x02, 0x81, 0x06])
+    return bytes([0x05, 0x01, 0x09, 0x02, 0xa1, 0x01, 0x05, 0x09]) + item * fields + xy + bytes([0xc0])
+
+
+def test_buttons_past_the_limit_are_refused_not_compiled():
+    assert decode.MAX_BUTTONS == 256
+    # 72 bytes: four fields of the kernel's HID_MAX_USAGES buttons (49,152 controls before the cap).
+    decoder = PointerDecoder(_buttons(12288, fields=4))
+    assert sum(1 for c in decoder.controls[0] if c.name == "buttons") == 256
+    assert decoder.ignored and all("buttons past the 256th" in m for m in decoder.ignored)
+    report = decoder.decode_bytes(b"\xff" * (4 * 12288 // 8) + b"\x00\x00", 0)
+    assert report is not None and report.buttons == tuple(range(1, 257))
+
+
+def test_up_to_the_limit_every_button_is_decoded():
+    decoder = PointerDecoder(_buttons(256))
+    assert decoder.ignored == []
+    report = decoder.decode_bytes(b"\x00" * 31 + b"\x80\x00\x00", 0)
+    assert report is not None and report.buttons == (256,)
+
+
+def test_a_descriptor_longer_than_the_kernels_maximum_is_an_error_naming_it():
+    from arcball_hid.hidspec.descriptor import HID_MAX_DESCRIPTOR_SIZE
+
+    padding = bytes([0x05, 0x01]) * 2048  # 4096 bytes of Usage Page items: at the limit, fine
+    ReportDescriptor.from_bytes(padding)
+    with pytest.raises(DescriptorError, match="at most 4096 .*HID_MAX_DESCRIPTOR_SIZE"):
+        ReportDescriptor.from_bytes(padding + b"\xc0")
+    assert HID_MAX_DESCRIPTOR_SIZE == 4096
