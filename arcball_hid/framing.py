@@ -57,6 +57,7 @@ import zlib
 from dataclasses import dataclass
 
 from arcball_hid.errors import FrameError
+from arcball_hid.reports import fast_constructor
 
 SERIAL_PROTOCOL_VERSION = 1
 DELIMITER = 0x00
@@ -114,6 +115,9 @@ class InputReport:
     data: bytes
     lost_before: int = 0
     late: bool = False
+
+
+_make_input_report = fast_constructor(InputReport)  # one per frame: the decoder's hot path
 
 
 @dataclass(frozen=True, slots=True)
@@ -505,7 +509,7 @@ class Decoder:
         t_us = self._time.unwrap(t_raw)
         c["frames_ok"] += 1
         if frame is None:
-            self._events.append(InputReport(seq, t_us, body, lost_now, late))
+            self._events.append(_make_input_report(seq, t_us, body, lost_now, late))
         elif isinstance(frame, Hello):
             c["hellos"] += 1
             self._events.append(Hello(seq, t_us, frame.descriptor, frame.name,

@@ -13,7 +13,43 @@ No stage reads the clock itself.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+def fast_constructor(cls: type[T]) -> Callable[..., T]:
+    """A constructor for the frozen slotted dataclass ``cls`` that sets its slots directly.
+
+    A frozen dataclass's ``__init__`` assigns through ``object.__setattr__``, field by
+    field (1.8 us for a five-field report); the hot path makes a few such objects for
+    every report, at up to 8 kHz.  The function returned takes the same arguments as
+    ``cls`` (same names, order and defaults) and builds an equal object at about half
+    the cost.  Only for classes without ``__post_init__`` or default factories (checked).
+    """
+    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
+    if hasattr(cls, "__post_init__") or any(f.default_factory is not dataclasses.MISSING for f in fields):
+        raise TypeError(f"{cls.__name__}: fast_constructor needs plain fields and no __post_init__")
+    if set(getattr(cls, "__slots__", ())) != {f.name for f in fields}:
+        raise TypeError(f"{cls.__name__}: fast_constructor needs slots=True")
+    namespace: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    params, body = [], []
+    for i, f in enumerate(fields):
+        namespace[f"_set{i}"] = cls.__dict__[f.name].__set__
+        if f.default is dataclasses.MISSING:
+            params.append(f.name)
+        else:
+            namespace[f"_default{i}"] = f.default
+            params.append(f"{f.name}=_default{i}")
+        body.append(f"    _set{i}(r, {f.name})\n")
+    source = f"def make({', '.join(params)}):\n    r = _new(_cls)\n{''.join(body)}    return r\n"
+    exec(source, namespace)  # noqa: S102 - code built above from the class's own field names
+    make = namespace["make"]
+    make.__name__ = make.__qualname__ = f"make_{cls.__name__}"
+    return make
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,3 +165,8 @@ class Controls:
     #: the device (re)connected: its report times start again from a new base (a firmware's
     #: clock restarts), so a time before the last one is not time going back
     new_time_base: bool = False
+
+
+# The hot path's constructors (see fast_constructor): one per report and per orientation.
+make_raw_report = fast_constructor(RawReport)
+make_orientation = fast_constructor(Orientation)

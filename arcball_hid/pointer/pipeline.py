@@ -47,7 +47,7 @@ from arcball_hid.pointer.encoders import EncoderTurns
 from arcball_hid.pointer.settings import PointerSettings
 from arcball_hid.pointer.tracker import Tracker, device_kind
 from arcball_hid.quaternion import IDENTITY
-from arcball_hid.reports import AxisInfo, Orientation, PointerReport, RawReport
+from arcball_hid.reports import AxisInfo, Orientation, PointerReport, RawReport, make_orientation
 
 # A read of at least this many reports (a backlog after a stall) goes through
 # decode_batch + feed_batch: their numpy set-up costs about as much as ~20 reports
@@ -484,7 +484,7 @@ class Pipeline:
         if (not force and q == last.q and dragging == last.dragging and arc == last.arc and axis == last.axis
                 and axes == last.axes and hover == last.hover):
             return None
-        self._last = Orientation(t_us=t, device=self.name, q=q, dragging=dragging, arc=arc, axis=axis,
+        self._last = make_orientation(t_us=t, device=self.name, q=q, dragging=dragging, arc=arc, axis=axis,
                                  axes=axes, hover=hover)
         self._published += 1
         return self._last

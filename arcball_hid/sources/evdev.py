@@ -44,7 +44,7 @@ import time
 
 from arcball_hid.errors import SourceError
 from arcball_hid.hidspec import usages as hut
-from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.reports import DeviceInfo, RawReport, make_raw_report
 from arcball_hid.sources.base import Source, SourceGone
 from arcball_hid.sources._node import node_open_error
 
@@ -239,7 +239,7 @@ class EvdevSource(Source):
                             self._dropping = False
                             self._resync()  # this frame then carries the re-read state and no motion
                         t_us = ev.sec * 1_000_000 + ev.usec if self._event_time else time.monotonic_ns() // 1000
-                        out.append(RawReport(t_us, self._pack()))
+                        out.append(make_raw_report(t_us, self._pack()))
                         for code in self._rel:
                             self._rel[code] = 0
                 elif self._dropping:

@@ -43,7 +43,7 @@ from typing import Any
 from arcball_hid.errors import DescriptorError, SourceError
 from arcball_hid.hidspec import usages as hut
 from arcball_hid.hidspec.descriptor import ReportDescriptor
-from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.reports import DeviceInfo, RawReport, make_raw_report
 from arcball_hid.sources._node import UDEV_RULE, node_open_error, parse_ids, permission_hint
 from arcball_hid.sources.base import Source, SourceGone, split_url
 
@@ -127,7 +127,7 @@ class NodeReader:
                 if out:
                     break
                 raise SourceGone(f"{self.node}: the device closed")
-            out.append(RawReport(time.monotonic_ns() // 1000, data))
+            out.append(make_raw_report(time.monotonic_ns() // 1000, data))
         return out
 
     def _on_readable(self) -> None:
@@ -324,7 +324,7 @@ class _HidapiSource(Source):
                     data = dev.read(self._read_size)
                     if not data:
                         break
-                    out.append(RawReport(time.monotonic_ns() // 1000, bytes(data)))
+                    out.append(make_raw_report(time.monotonic_ns() // 1000, bytes(data)))
             except (OSError, ValueError) as exc:
                 if out:
                     return out  # deliver what arrived; the next read reports the loss

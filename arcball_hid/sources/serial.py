@@ -53,7 +53,7 @@ import serial
 
 from arcball_hid.errors import SourceError
 from arcball_hid.framing import COUNTER_NAMES, DEFAULT_MAX_FRAME, Decoder, Encoder, Hello, InputReport
-from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.reports import DeviceInfo, RawReport, make_raw_report
 from arcball_hid.sources.base import Source, SourceGone, push_queued
 
 BUS_VIRTUAL = 0x06  # linux/input.h: what the kernel uses for devices without a real bus
@@ -243,7 +243,7 @@ class SerialSource(Source):
         for event in decoder.events_received():
             if type(event) is InputReport:
                 # Reports before the HELLO are kept: they are delivered right after Connected.
-                reports.append(RawReport(t_us=event.t_us, data=event.data,
+                reports.append(make_raw_report(t_us=event.t_us, data=event.data,
                                          lost_before=event.lost_before, late=event.late))
             elif isinstance(event, Hello):
                 if self._hello is None:

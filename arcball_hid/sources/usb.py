@@ -30,7 +30,7 @@ import time
 from collections import deque
 
 from arcball_hid.errors import SourceError
-from arcball_hid.reports import DeviceInfo, RawReport
+from arcball_hid.reports import DeviceInfo, RawReport, make_raw_report
 from arcball_hid.sources.base import Source, SourceGone
 from arcball_hid.sources._node import UDEV_RULE, parse_ids
 
@@ -197,7 +197,7 @@ class _Reader:
             if data:
                 if len(self._queue) == MAX_QUEUE:
                     self._counters["dropped"] += 1  # the append below pushes out the oldest
-                self._queue.append(RawReport(time.monotonic_ns() // 1000, data))
+                self._queue.append(make_raw_report(time.monotonic_ns() // 1000, data))
                 self._wake()
         self.ended = ended
         self._wake()
