@@ -60,6 +60,7 @@ from arcball_hid.client import Client  # noqa: E402
 
 GOOD = 4
 P99_LIMIT_MS = 2.0
+P99_LIMIT_RATE = 1000  # issue 11's bound is for 1 kHz input; at 8 kHz the figures are reported, not judged
 
 
 # ---------------------------------------------------------------- the roles (each its own process)
@@ -308,10 +309,10 @@ def main() -> int:
     print(f"RSS plot: {args.plot}")
     if args.json:
         args.json.write_text(json.dumps(results))
-    failed = [r["name"] for r in results if r["reports"] != r["written"] or r["lost"]
-              or r["clear"].get("p99", 0) > P99_LIMIT_MS]
-    print("verdict: " + ("every report delivered, good subscribers' pause-free p99 under "
-                         f"{P99_LIMIT_MS} ms in every phase" if not failed else f"FAILED in {failed}"))
+    failed = [f"{r['rate']} Hz {r['name']}" for r in results if r["reports"] != r["written"] or r["lost"]
+              or (r["rate"] <= P99_LIMIT_RATE and r["clear"].get("p99", 0) > P99_LIMIT_MS)]
+    print("verdict: " + ("every report delivered; good subscribers' pause-free p99 under "
+                         f"{P99_LIMIT_MS} ms in every phase at {P99_LIMIT_RATE} Hz" if not failed else f"FAILED in {failed}"))
     return 1 if failed else 0
 
 
