@@ -8,16 +8,13 @@ import random
 
 import pytest
 
+from devices.axes import CTR, ENC, REL, TAB, TAB_MM
 from arcball_hid import arcball
 from arcball_hid.config import ConstraintSettings, DragSettings, EncoderSettings, FilterSettings, \
     PointerSettings, load_profile
 from arcball_hid.pointer.pipeline import Pipeline
-from arcball_hid.reports import AxisInfo, PointerReport
+from arcball_hid.reports import PointerReport
 
-REL = {"dx": AxisInfo("dx", True, -32767, 32767), "dy": AxisInfo("dy", True, -32767, 32767)}
-CTR = {"x": AxisInfo("x", False, -32768, 32767, wrap=True), "y": AxisInfo("y", False, -32768, 32767, wrap=True)}
-TAB = {"x": AxisInfo("x", False, 0, 4000), "y": AxisInfo("y", False, 0, 4000)}
-ENC = {f"dial{i}": AxisInfo(f"dial{i}", True, -127, 127) for i in range(3)}
 
 FRONT = (0.0, 0.0, 1.0)
 CLEAN = FilterSettings(enabled=False, dead_band=0)
@@ -474,10 +471,8 @@ def test_drag_settings_override_profile():
 @pytest.mark.parametrize("dx_mm, dy_mm", [(67.5, 0.0), (0.0, -67.5)])
 def test_tablet_circle_is_round_on_the_surface(dx_mm, dy_mm):
     """216 x 135 mm over 0..32767 on both axes: 67.5 mm right or up is the rim either way."""
-    axes = {"x": AxisInfo("x", False, 0, 32767, physical_min=0, physical_max=216),
-            "y": AxisInfo("y", False, 0, 32767, physical_min=0, physical_max=135)}
     settings = dataclasses.replace(load_profile("tablet"), filter=CLEAN)
-    pipe = Pipeline("tablet", axes, settings)
+    pipe = Pipeline("tablet", TAB_MM, settings)
     d = Driver(pipe)
     cx, cy = 16383, 16383
     d.report(x=cx, y=cy)

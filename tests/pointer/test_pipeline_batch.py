@@ -9,14 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from devices.axes import CTR, ENC, REL, TAB
 from arcball_hid.config import ConstraintSettings, DragSettings, FilterSettings, load_profile
 from arcball_hid.pointer.pipeline import Pipeline
-from arcball_hid.reports import AxisInfo, PointerReport
-
-REL = {"dx": AxisInfo("dx", True, -32767, 32767), "dy": AxisInfo("dy", True, -32767, 32767)}
-CTR = {"x": AxisInfo("x", False, -32768, 32767, wrap=True), "y": AxisInfo("y", False, -32768, 32767, wrap=True)}
-TAB = {"x": AxisInfo("x", False, 0, 4000), "y": AxisInfo("y", False, 0, 4000)}
-ENC = {f"dial{i}": AxisInfo(f"dial{i}", True, -127, 127) for i in range(3)}
+from arcball_hid.reports import PointerReport
 
 
 def script(axes, n, seed):

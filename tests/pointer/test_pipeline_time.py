@@ -16,14 +16,11 @@ import random
 import numpy as np
 import pytest
 
+from devices.axes import CTR, ENC, REL, TAB
 from arcball_hid.config import DragSettings, FilterSettings, load_profile
 from arcball_hid.pointer.pipeline import Pipeline
-from arcball_hid.reports import AxisInfo, PointerReport
+from arcball_hid.reports import PointerReport
 
-REL = {"dx": AxisInfo("dx", True, -32767, 32767), "dy": AxisInfo("dy", True, -32767, 32767)}
-CTR = {"x": AxisInfo("x", False, -32768, 32767, wrap=True), "y": AxisInfo("y", False, -32768, 32767, wrap=True)}
-TAB = {"x": AxisInfo("x", False, 0, 4000), "y": AxisInfo("y", False, 0, 4000)}
-ENC = {f"dial{i}": AxisInfo(f"dial{i}", True, -127, 127) for i in range(3)}
 
 # One row: (t_us, buttons mask, a, b): a, b are dx, dy (REL), the counter or tablet
 # values (CTR, TAB), or dial0 and dial1 steps (ENC).

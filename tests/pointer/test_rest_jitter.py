@@ -16,12 +16,12 @@ import random
 import numpy as np
 import pytest
 
+from devices.axes import REL
 from arcball_hid.config import load_profile
 from arcball_hid.pointer.coords import Counts
 from arcball_hid.pointer.pipeline import Pipeline
-from arcball_hid.reports import AxisInfo, PointerReport
+from arcball_hid.reports import PointerReport
 
-REL = {"dx": AxisInfo("dx", True, -32767, 32767), "dy": AxisInfo("dy", True, -32767, 32767)}
 STEP_US = 1000  # 1 kHz
 DRAG = (4, 3)  # counts per report while dragging: to the right and up (sphere frame)
 DRAG_REPORTS = 100

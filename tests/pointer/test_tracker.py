@@ -9,13 +9,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from devices.axes import CTR, REL, TAB_MM, TAB_WIDE
 from arcball_hid.pointer.coords import Counts, SensorFrame
 from arcball_hid.reports import AxisInfo, PointerReport
 from arcball_hid.pointer.tracker import AxisAccumulator, Tracker, tablet_counts_per_radius, wrap_delta
-
-REL = {"dx": AxisInfo("dx", True, -32767, 32767), "dy": AxisInfo("dy", True, -32767, 32767)}
-CTR = {"x": AxisInfo("x", False, -32768, 32767, wrap=True), "y": AxisInfo("y", False, -32768, 32767, wrap=True)}
-TAB = {"x": AxisInfo("x", False, 0, 32767), "y": AxisInfo("y", False, 0, 16383)}
 
 
 def wrap16(v: int) -> int:
@@ -73,8 +70,8 @@ def test_counter_first_value_is_the_reference():
 
 
 def test_tablet_is_centered_and_sized_by_its_range():
-    t = Tracker(TAB, SensorFrame(tablet_counts_per_radius(TAB)[0]))
-    assert tablet_counts_per_radius(TAB) == (16383 / 2, 16383 / 2)  # no physical size: logical units
+    t = Tracker(TAB_WIDE, SensorFrame(tablet_counts_per_radius(TAB_WIDE)[0]))
+    assert tablet_counts_per_radius(TAB_WIDE) == (16383 / 2, 16383 / 2)  # no physical size: logical units
     t.feed(PointerReport(t_us=0, x=16383, y=8191))
     assert t.raw_counts() == Counts(0, 0)
     t.feed(PointerReport(t_us=1, x=20000, y=0))
@@ -116,10 +113,7 @@ def test_add_batch_equals_add(values, counter):
 
 
 def test_tablet_circle_is_round_on_a_surface_with_unequal_sides():
-    # firmware_sim's tablet: 0..32767 on both axes over 216 x 135 mm.
-    axes = {"x": AxisInfo("x", False, 0, 32767, physical_min=0, physical_max=216),
-            "y": AxisInfo("y", False, 0, 32767, physical_min=0, physical_max=135)}
-    cx, cy = tablet_counts_per_radius(axes)
+    cx, cy = tablet_counts_per_radius(TAB_MM)  # 0..32767 on both axes over 216 x 135 mm
     assert cx / (32767 / 216) == pytest.approx(67.5)  # half the shorter side, in mm
     assert cy / (32767 / 135) == pytest.approx(67.5)
 
