@@ -1,7 +1,7 @@
 """Per-client limits (command rate, subscribes), hostile input, the integer-id limit.
 
-Real ``Server`` over real Unix sockets; time is the server's injected clock, so
-"tokens come back" is a step of that clock, not a wait.
+Real ``Server`` over real Unix sockets (the ``unix_server`` fixture, conftest.py); time
+is the server's injected clock, so "tokens come back" is a step of that clock, not a wait.
 """
 
 from __future__ import annotations
@@ -11,21 +11,11 @@ import json
 
 import pytest
 
-from helpers.sockets import LineClient, TableController, run
+from helpers.sockets import LineClient, run
 from arcball_hid import wire
 from arcball_hid.config import config_from_dict
 from arcball_hid.errors import ConfigError
-from arcball_hid.service.server import Limits, Server, TokenBucket
-
-
-def sock_path(tmp_path):
-    return tmp_path / "s.sock"
-
-
-async def start(tmp_path, names=("sim",), **kw):
-    server = Server(TableController(names), **kw)
-    await server.listen_unix(sock_path(tmp_path))
-    return server
+from arcball_hid.service.server import Limits, TokenBucket
 
 
 async def settle(server, key="commands", turns=50):
@@ -47,16 +37,14 @@ def test_token_bucket_is_pure_and_exact():
     assert b.take(10_000_000 + 10**12) and b.tokens == 2.0  # never more than the burst
 
 
-def test_a_flooding_client_is_slowed_to_the_rate_and_the_others_are_unaffected(tmp_path):
+def test_a_flooding_client_is_slowed_to_the_rate_and_the_others_are_unaffected(unix_server):
     clock = {"now": 0}
 
     async def body():
-        server = await start(tmp_path, clock_ns=lambda: clock["now"],
-                             limits=Limits(command_rate=100.0, command_burst=10))
-        flood = await LineClient.open(sock_path(tmp_path))
-        other = await LineClient.open(sock_path(tmp_path))
-        await flood.recv()
-        await other.recv()
+        server = await unix_server.start(clock_ns=lambda: clock["now"],
+                                         limits=Limits(command_rate=100.0, command_burst=10))
+        flood = await unix_server.client()
+        other = await unix_server.client()
         flood.writer.write(b'{"cmd":"ping"}\n' * 50)
         assert await settle(server) == 10  # the burst, then nothing while the clock stands
         assert server.counters["throttled"] >= 1
@@ -71,21 +59,17 @@ def test_a_flooding_client_is_slowed_to_the_rate_and_the_others_are_unaffected(t
         assert server.counters["commands"] == 51
         got = [await flood.recv() for _ in range(50)]
         assert all(m["cmd"] == "ping" for m in got)  # slowed, nothing dropped
-        await flood.close()
-        await other.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
-def test_subscribes_beyond_their_rate_are_refused_and_change_nothing(tmp_path):
+def test_subscribes_beyond_their_rate_are_refused_and_change_nothing(unix_server):
     clock = {"now": 0}
 
     async def body():
-        server = await start(tmp_path, names=("a", "b"), clock_ns=lambda: clock["now"],
-                             limits=Limits(subscribe_rate=1.0, subscribe_burst=2))
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await unix_server.start(names=("a", "b"), clock_ns=lambda: clock["now"],
+                                         limits=Limits(subscribe_rate=1.0, subscribe_burst=2))
+        c = await unix_server.client()
         await c.send({"cmd": "subscribe", "devices": ["a"], "id": 1})
         await c.recv_until(lambda m: m.get("id") == 1)
         await c.send({"cmd": "subscribe", "devices": ["b"], "id": 2})
@@ -98,34 +82,28 @@ def test_subscribes_beyond_their_rate_are_refused_and_change_nothing(tmp_path):
         clock["now"] += 1_000_000_000
         await c.send({"cmd": "subscribe", "devices": ["a"], "id": 4})
         assert (await c.recv_until(lambda m: m.get("id") == 4))["devices"] == ["a"]
-        await c.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
-def test_a_subscribe_naming_a_device_many_times_sends_its_state_once(tmp_path):
+def test_a_subscribe_naming_a_device_many_times_sends_its_state_once(unix_server):
     async def body():
-        server = await start(tmp_path, names=("a", "b"))
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        await unix_server.start(names=("a", "b"))
+        c = await unix_server.client()
         await c.send({"cmd": "subscribe", "devices": ["b", "a"] * 3000, "id": 1})
         ok = await c.recv()
         assert ok["devices"] == ["b", "a"]
         assert [(await c.recv())["device"] for _ in range(2)] == ["b", "a"]
         await c.send({"cmd": "ping", "id": 2})
         assert (await c.recv())["id"] == 2  # nothing more came before it
-        await c.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
-def test_integer_ids_are_echoed_exactly_up_to_the_limit_and_longer_is_a_bad_request(tmp_path):
+def test_integer_ids_are_echoed_exactly_up_to_the_limit_and_longer_is_a_bad_request(unix_server):
     async def body():
-        server = await start(tmp_path)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        await unix_server.start()
+        c = await unix_server.client()
         at_limit = int("7" * wire.MAX_INT_DIGITS)
         await c.send(b'{"cmd":"ping","id":' + str(at_limit).encode() + b"}\n")
         line = await c.reader.readline()
@@ -135,21 +113,18 @@ def test_integer_ids_are_echoed_exactly_up_to_the_limit_and_longer_is_a_bad_requ
         assert err["error"] == wire.BAD_REQUEST and str(wire.MAX_INT_DIGITS) in err["message"]
         await c.send({"cmd": "ping", "id": "alive"})
         assert (await c.recv())["id"] == "alive"
-        await c.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
 HOSTILE = ['q"uote', "new\nline", "nul\x00", "tab\tesc\x1b[31m", "\u2028sep\u2029", "émoji 🎛",
            "back\\slash", "</script>", "\ud800"]
 
 
-def test_hostile_request_values_get_one_valid_json_line_each(tmp_path):
+def test_hostile_request_values_get_one_valid_json_line_each(unix_server):
     async def body():
-        server = await start(tmp_path)
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        await unix_server.start()
+        c = await unix_server.client()
         requests = []
         for value in HOSTILE:
             requests += [{"cmd": "get", "device": value, "id": value}, {"cmd": value, "id": value},
@@ -168,19 +143,16 @@ def test_hostile_request_values_get_one_valid_json_line_each(tmp_path):
                 break
         assert [m["id"] for m in lines[:-1]] == [r["id"] for r in requests]
         assert all(m["type"] == "error" for m in lines[:-1])
-        await c.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
-def test_hostile_device_names_are_escaped_as_data(tmp_path):
+def test_hostile_device_names_are_escaped_as_data(unix_server):
     async def body():
         names = tuple(h for h in HOSTILE if h != "\ud800")  # config names are valid Unicode text
-        server = await start(tmp_path, names=names)
-        c = await LineClient.open(sock_path(tmp_path))
-        hello_line = await c.reader.readline()
-        assert json.loads(hello_line)["devices"] == list(names) and hello_line.count(b"\n") == 1
+        server = await unix_server.start(names=names)
+        c = await unix_server.client()
+        assert c.hello["devices"] == list(names)  # the hello parsed as one line: the names escaped
         await c.send({"cmd": "subscribe", "id": 1})
         msgs = [await c.recv() for _ in range(1 + len(names))]
         assert [m["device"] for m in msgs[1:]] == list(names)
@@ -197,10 +169,8 @@ def test_hostile_device_names_are_escaped_as_data(tmp_path):
         await c.send({"cmd": "status", "id": "s"})
         st_line = await c.reader.readline()
         assert [d["name"] for d in json.loads(st_line)["devices"]] == list(names)
-        await c.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
 @pytest.mark.parametrize("key, value, expected", [

@@ -1,7 +1,7 @@
 """Commands served in bounded, fair slices; replies under the same backpressure as the stream.
 
-Real ``Server`` over real Unix sockets (``TableController`` behind it, see
-helpers/sockets.py).  Nothing here measures time: what is bounded is counted
+Real ``Server`` over real Unix sockets (the ``unix_server`` fixture, conftest.py, with
+``TableController`` behind it, see helpers/sockets.py).  Nothing here measures time: what is bounded is counted
 (commands served per loop iteration, bytes queued for a client, counters).
 """
 
@@ -12,32 +12,20 @@ import json
 import logging
 import socket
 
-from helpers.sockets import LineClient, TableController, run
+from helpers.sockets import LineClient
 from arcball_hid import wire
 from arcball_hid.reports import Orientation
-from arcball_hid.service.server import BATCH_WRITE_BYTES, Limits, Server
+from arcball_hid.service.server import BATCH_WRITE_BYTES, Limits
 
 
-def sock_path(tmp_path):
-    path = tmp_path / "s.sock"
-    assert len(str(path)) < 100
-    return path
-
-
-async def start(tmp_path, **kw):
-    server = Server(TableController(), **kw)
-    await server.listen_unix(sock_path(tmp_path))
-    return server
-
-
-async def raw_client(tmp_path, rcvbuf: int | None = None) -> socket.socket:
-    """A client socket that reads only when the test says so."""
+async def raw_client(path, rcvbuf: int | None = None) -> socket.socket:
+    """A client socket that reads only when the test says so (the test closes it)."""
     loop = asyncio.get_running_loop()
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     if rcvbuf:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
     s.setblocking(False)
-    await loop.sock_connect(s, str(sock_path(tmp_path)))
+    await loop.sock_connect(s, str(path))
     return s
 
 
@@ -53,7 +41,7 @@ async def read_lines(s: socket.socket, n: int, timeout: float = 20.0) -> list[di
     return out
 
 
-def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_between(tmp_path):
+def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_between(unix_server):
     """15 000 pings in one write (the outside load test's stall): at most
     commands_per_turn of them are answered per loop iteration, and a subscriber gets a
     published message, another client its ping reply and a new connection its hello
@@ -63,16 +51,11 @@ def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_betw
         per_turn = 16
         # The per-turn time budget is another test's (with a clock it controls): here only
         # the count bounds a slice, so a slice cut short by a slow machine cannot blur it.
-        server = await start(tmp_path, limits=Limits(commands_per_turn=per_turn, command_burst=100_000,
-                                                     command_rate=1e9, serve_us_per_turn=100_000))
-        sub = await LineClient.open(sock_path(tmp_path))
-        other = await LineClient.open(sock_path(tmp_path))
-        await sub.recv()
-        await other.recv()
-        await sub.send({"cmd": "subscribe"})
-        await sub.recv()
-        await sub.recv()
-        flood = await raw_client(tmp_path)
+        server = await unix_server.start(limits=Limits(commands_per_turn=per_turn, command_burst=100_000,
+                                                       command_rate=1e9, serve_us_per_turn=100_000))
+        sub = await unix_server.subscriber()
+        other = await unix_server.client()
+        flood = await raw_client(unix_server.path)
         n = 15_000
         replies = asyncio.ensure_future(read_lines(flood, n + 1))  # the hello and every reply
         loop = asyncio.get_running_loop()
@@ -84,7 +67,7 @@ def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_betw
         await other.send({"cmd": "ping", "id": "other"})
         got = asyncio.ensure_future(sub.recv())
         pong = asyncio.ensure_future(other.recv())
-        newcomer = asyncio.ensure_future(LineClient.open(sock_path(tmp_path)))
+        newcomer = asyncio.ensure_future(LineClient.open(unix_server.path))  # its hello timed below
         served_when = {}
         per_iteration = []
         last = server.counters["commands"]
@@ -110,14 +93,11 @@ def test_pipelined_commands_are_served_a_slice_per_loop_turn_and_others_run_betw
         assert [m["cmd"] for m in lines[1:]] == ["ping"] * n  # nothing lost, in order
         await sending
         flood.close()
-        await sub.close()
-        await other.close()
-        await server.close()
 
-    run(body(), timeout=60)
+    unix_server.run(body(), timeout=60)
 
 
-def test_a_client_that_does_not_read_its_replies_is_not_read_and_its_backlog_stays_bounded(tmp_path):
+def test_a_client_that_does_not_read_its_replies_is_not_read_and_its_backlog_stays_bounded(unix_server):
     """Thousands of status commands from a client that never reads: the daemon stops
     serving and reading it once its buffer is over high_water (replies bounded by
     high_water plus one batch, input by one read), and when it finally reads it gets
@@ -125,10 +105,10 @@ def test_a_client_that_does_not_read_its_replies_is_not_read_and_its_backlog_sta
 
     async def body():
         high_water = 16 * 1024
-        server = await start(tmp_path, high_water=high_water,
-                             limits=Limits(command_burst=100_000, command_rate=1e9))
+        server = await unix_server.start(high_water=high_water,
+                                         limits=Limits(command_burst=100_000, command_rate=1e9))
         loop = asyncio.get_running_loop()
-        s = await raw_client(tmp_path, rcvbuf=4096)
+        s = await raw_client(unix_server.path, rcvbuf=4096)
         while not server.sessions:
             await asyncio.sleep(0.001)
         (session,) = server.sessions
@@ -156,20 +136,19 @@ def test_a_client_that_does_not_read_its_replies_is_not_read_and_its_backlog_sta
         assert [m["type"] for m in lines] == ["hello"] + ["status"] * n
         await sending
         s.close()
-        await server.close()
 
-    run(body(), timeout=60)
+    unix_server.run(body(), timeout=60)
 
 
-def test_a_client_over_its_budget_is_aborted_counted_and_logged_once(tmp_path, caplog):
+def test_a_client_over_its_budget_is_aborted_counted_and_logged_once(unix_server, caplog):
     async def body():
         # A budget below the high-water mark: backpressure cannot keep this client in it.
-        server = await start(tmp_path, high_water=256 * 1024,
-                             limits=Limits(client_budget_bytes=8 * 1024, command_burst=100_000, command_rate=1e9))
-        good = await LineClient.open(sock_path(tmp_path))
-        await good.recv()
+        server = await unix_server.start(
+            high_water=256 * 1024,
+            limits=Limits(client_budget_bytes=8 * 1024, command_burst=100_000, command_rate=1e9))
+        good = await unix_server.client()
         loop = asyncio.get_running_loop()
-        s = await raw_client(tmp_path, rcvbuf=4096)
+        s = await raw_client(unix_server.path, rcvbuf=4096)
         while len(server.sessions) < 2:
             await asyncio.sleep(0.001)
         for x in server.sessions:
@@ -186,13 +165,11 @@ def test_a_client_over_its_budget_is_aborted_counted_and_logged_once(tmp_path, c
         await good.send({"cmd": "ping", "id": 1})
         assert (await good.recv())["id"] == 1  # the others are unaffected
         s.close()
-        await good.close()
-        await server.close()
 
-    run(body(), timeout=60)
+    unix_server.run(body(), timeout=60)
 
 
-def test_all_clients_together_get_at_most_the_turns_serving_time_then_wait_for_the_next(tmp_path):
+def test_all_clients_together_get_at_most_the_turns_serving_time_then_wait_for_the_next(unix_server):
     """Three clients pipelining at once, a clock that advances 100 us per reading: with
     serve_us_per_turn = 500 the loop serves about five commands per iteration in all
     (not 3 x commands_per_turn), and every client keeps being served (round robin)."""
@@ -203,12 +180,12 @@ def test_all_clients_together_get_at_most_the_turns_serving_time_then_wait_for_t
         return clock["now"]
 
     async def body():
-        server = await start(tmp_path, clock_ns=ticking,
-                             limits=Limits(commands_per_turn=32, serve_us_per_turn=500, command_rate=1e9,
-                                           command_burst=100_000))
+        server = await unix_server.start(clock_ns=ticking,
+                                         limits=Limits(commands_per_turn=32, serve_us_per_turn=500,
+                                                       command_rate=1e9, command_burst=100_000))
         loop = asyncio.get_running_loop()
         n = 300
-        clients = [await raw_client(tmp_path) for _ in range(3)]
+        clients = [await raw_client(unix_server.path) for _ in range(3)]
         while len(server.sessions) < 3:
             await asyncio.sleep(0.001)
         readers = [asyncio.ensure_future(read_lines(c, n + 1)) for c in clients]
@@ -227,12 +204,11 @@ def test_all_clients_together_get_at_most_the_turns_serving_time_then_wait_for_t
             assert len(await r) == n + 1
         for c in clients:
             c.close()
-        await server.close()
 
-    run(body(), timeout=60)
+    unix_server.run(body(), timeout=60)
 
 
-def test_status_does_not_look_at_every_client_on_every_call(tmp_path, monkeypatch):
+def test_status_does_not_look_at_every_client_on_every_call(unix_server, monkeypatch):
     """max_client_backlog looks at every client: with 50 clients and 200 status commands
     pipelined, it was 10 000 looks (the load test's O(clients) per status); now it is
     sampled once per BACKLOG_SAMPLE_NS of the server's clock.  subscribers is exact."""
@@ -249,17 +225,10 @@ def test_status_does_not_look_at_every_client_on_every_call(tmp_path, monkeypatc
     clock = {"now": 0}
 
     async def body():
-        server = await start(tmp_path, clock_ns=lambda: clock["now"])
-        idle = [await LineClient.open(sock_path(tmp_path)) for _ in range(49)]
-        subs = idle[:10]
-        for c in idle:
-            await c.recv()
-        for c in subs:
-            await c.send({"cmd": "subscribe"})
-            await c.recv()
-            await c.recv()
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await unix_server.start(clock_ns=lambda: clock["now"])
+        subs = [await unix_server.subscriber() for _ in range(10)]
+        idle = [await unix_server.client() for _ in range(39)]
+        c = await unix_server.client()
         c.writer.write(b'{"cmd":"status"}\n' * 200)
         replies = [await c.recv() for _ in range(200)]
         assert all(r["clients"] == 50 and r["subscribers"] == 10 for r in replies)
@@ -270,46 +239,39 @@ def test_status_does_not_look_at_every_client_on_every_call(tmp_path, monkeypatc
         while len(server.sessions) > 49:
             await asyncio.sleep(0.001)
         assert server.status()["subscribers"] == 8
-        for x in (*idle, c):
-            await x.close()
-        await server.close()
 
-    run(body(), timeout=60)
+    unix_server.run(body(), timeout=60)
 
 
-def test_a_client_that_pipelines_then_shuts_its_side_gets_every_reply_then_eof(tmp_path):
+def test_a_client_that_pipelines_then_shuts_its_side_gets_every_reply_then_eof(unix_server):
     """``printf 'cmd\\n' x500 | socat - UNIX-CONNECT:...``: the slices must not lose the
     commands that wait behind the first one when the client's EOF comes."""
 
     async def body():
-        server = await start(tmp_path, limits=Limits(commands_per_turn=8))
+        await unix_server.start(limits=Limits(commands_per_turn=8))
         loop = asyncio.get_running_loop()
-        s = await raw_client(tmp_path)
+        s = await raw_client(unix_server.path)
         await loop.sock_sendall(s, b'{"cmd":"ping","id":1}\n' * 500)
         s.shutdown(socket.SHUT_WR)
         lines = await read_lines(s, 501)
         assert [m["type"] for m in lines] == ["hello"] + ["ok"] * 500
         assert await asyncio.wait_for(loop.sock_recv(s, 10), 5) == b""  # then the server closes
         s.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
 
 
-def test_a_throttled_client_is_woken_once_per_slice_of_tokens_not_per_token(tmp_path):
+def test_a_throttled_client_is_woken_once_per_slice_of_tokens_not_per_token(unix_server):
     """At 100 commands/s, 5 per slice, 60 pipelined pings: the burst (10), then about one
     wake-up per 5 tokens.  Waking per token was 50 wake-ups here, and on uvloop (timers
     in whole milliseconds) a spin: 280 000 wake-ups in 8 s under bench_load's flood."""
 
     async def body():
-        server = await start(tmp_path, limits=Limits(command_rate=100.0, command_burst=10, commands_per_turn=5))
-        c = await LineClient.open(sock_path(tmp_path))
-        await c.recv()
+        server = await unix_server.start(limits=Limits(command_rate=100.0, command_burst=10, commands_per_turn=5))
+        c = await unix_server.client()
         c.writer.write(b'{"cmd":"ping"}\n' * 60)
         got = [await c.recv(timeout=10) for _ in range(60)]
         assert all(m["cmd"] == "ping" for m in got)
         assert 1 <= server.counters["throttled"] <= 12
-        await c.close()
-        await server.close()
 
-    run(body())
+    unix_server.run(body())
