@@ -313,8 +313,17 @@ def test_fuzz_arbitrary_bytes_never_raise_nor_invent_frames(data, split):
     _check_no_phantom(data, [], split)
 
 
-@given(st.randoms(use_true_random=False), st.binary(max_size=64))
-def test_fuzz_damaged_streams_yield_only_sent_frames(rng, prefix):
+# The damage comes from a random.Random seeded by one drawn integer, not from st.randoms():
+# that one makes every call the test body makes a choice of hypothesis's own, so the shape of
+# a case's choices is the body's control flow (how many frames, which damage, their lengths),
+# and the soak run of it failed with FlakyStrategyDefinition on a replay.  Drawn this way a
+# case is two choices of fixed kinds, a seed and a prefix, and a seed always gives the same case.
+SEEDS = st.integers(min_value=0, max_value=2**64 - 1)
+
+
+@given(SEEDS, st.binary(max_size=64))
+def test_fuzz_damaged_streams_yield_only_sent_frames(seed, prefix):
+    rng = random.Random(seed)
     sent: list[tuple[int, bytes]] = []
     wire = prefix + _fuzz_case(rng, sent)
     _check_no_phantom(wire, sent, rng.randrange(len(wire) + 1))
@@ -326,8 +335,9 @@ def test_minimum_frame_is_fourteen_bytes():
 
 @pytest.mark.soak
 @settings(max_examples=5000, deadline=None)
-@given(st.randoms(use_true_random=False), st.binary(max_size=512))
-def test_soak_fuzz_damaged_streams(rng, prefix):
+@given(SEEDS, st.binary(max_size=512))
+def test_soak_fuzz_damaged_streams(seed, prefix):
+    rng = random.Random(seed)
     sent: list[tuple[int, bytes]] = []
     wire = prefix + _fuzz_case(rng, sent) + _fuzz_case(rng, sent)
     _check_no_phantom(wire, sent, rng.randrange(len(wire) + 1))
