@@ -20,6 +20,18 @@ settings.load_profile("ci" if os.environ.get("CI") else "default")
 
 DATA = Path(__file__).parent / "data"
 
+# pyproject's timeout (120 s) guards the default tier's tests, each a few seconds.  A soak test
+# is long by design (a pipeline soak is 40 s of CPU, which a nice-19 run on this shared 2-core
+# machine got in 220 s; the kill soak is a hundred daemon restarts), so its hang guard is this
+# one, unless the test sets its own.
+SOAK_TIMEOUT_S = 1200
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.get_closest_marker("soak") and not item.get_closest_marker("timeout"):
+            item.add_marker(pytest.mark.timeout(SOAK_TIMEOUT_S))
+
 # The daemon runs on the standard loop or uvloop (arcball_hid/service/loop.py).  The tests
 # run on the standard one; ARCBALL_HID_TEST_LOOP=uvloop runs them on uvloop instead: the
 # in-process daemons and servers through the policy, the daemon subprocesses of

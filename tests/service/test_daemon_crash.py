@@ -3,30 +3,86 @@
 The daemon runs in its own process with two devices: ``sim`` at 250 Hz (motion,
 subscribers: the load) and ``dev`` (an absent serial port) whose orientation a
 client keeps setting, each value unique and known, so the test knows when the
-daemon accepted each one.  At a random moment the daemon is killed with
-SIGKILL; the state file must then decode, and hold for ``dev`` a value the
-daemon had accepted no earlier than ``AGE_BOUND_S`` before the kill
-(docs/reliability.md: ``state_interval_ms`` plus two writes; the margin is for
-a loaded machine).  The next start restores exactly that value.  Two kills
-in the default tier, a hundred under ``-m soak``.
+daemon had each one (its reply).  At a random moment the daemon is killed with
+SIGKILL; the state file must then decode, and the next start restores exactly
+what it holds.  Two kills in the default tier, a hundred under ``-m soak``.
+
+The bound (docs/reliability.md, "the state file after a crash"): writes start
+``state_interval_ms`` apart while something changes, or as soon as the previous
+one ended if it took longer, and each holds every change the daemon had when it
+started.  So at a kill the file misses at most the changes of the last
+``interval + 2 x write`` (the write before and the one in flight), and its mtime
+is at most that old.  A write's time (being woken, then write, fsync, rename,
+fsync of the directory) is the machine's, not the daemon's: ``probe_writes``
+measures it beside the daemon, in another process doing the same writes at the
+same interval in the same directory, and the bound of each kill uses the
+slowest probe write of that cycle.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import os
 import random
 import shutil
+import subprocess
+import sys
 import threading
 import time
 
 import pytest
 
-from helpers.daemon import DaemonProcess, short_dir
+from helpers.daemon import ROOT, DaemonProcess, short_dir
 from arcball_hid.service.state import decode_state
 
 INTERVAL_S = 0.1  # the default state_interval_ms
-AGE_BOUND_S = INTERVAL_S + 1.0  # + two writes (fsync, a worker thread) on a machine at load 15-20
+
+# The probe: what the daemon's state loop does for one write, timed from when the write
+# was due to when it was on disk (the sleep's lateness and the write), one line per write.
+PROBE = """
+import sys, time
+from pathlib import Path
+from arcball_hid.service.state import encode_state, write_atomic
+path, interval = Path(sys.argv[1]), float(sys.argv[2])
+data = encode_state({"dev": (1.0, 0.0, 0.0, 0.0), "sim": (1.0, 0.0, 0.0, 0.0)})
+due = time.monotonic()
+while True:
+    time.sleep(max(0.0, due - time.monotonic()))
+    write_atomic(path, data)
+    done = time.monotonic()
+    print(due, done, flush=True)
+    due = max(due + interval, done)
+"""
+
+
+class WriteProbe:
+    """``PROBE`` in its own process: ``slowest(t0, t1)`` is the longest write (due -> on disk)
+    of those that overlapped ``[t0, t1]``, waiting for the one in flight at ``t1`` to end."""
+
+    def __init__(self, directory) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-c", PROBE, str(directory / "probe.json"), str(INTERVAL_S)],
+                                     stdout=subprocess.PIPE, text=True, cwd=str(ROOT),
+                                     env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        self.writes: list[tuple[float, float]] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            due, done = map(float, line.split())
+            self.writes.append((due, done))
+
+    def slowest(self, t0: float, t1: float) -> float:
+        deadline = time.monotonic() + 30
+        while not (self.writes and self.writes[-1][1] >= t1):
+            assert time.monotonic() < deadline and self.proc.poll() is None, "the write probe stopped"
+            time.sleep(0.01)
+        return max(done - due for due, done in self.writes if done >= t0 and due <= t1)
+
+    def stop(self) -> None:
+        self.proc.kill()
+        self.proc.wait(10)
 
 
 def _quat(k: int) -> tuple[float, float, float, float]:
@@ -34,11 +90,16 @@ def _quat(k: int) -> tuple[float, float, float, float]:
     return (math.cos(a), math.sin(a), 0.0, 0.0)
 
 
-def _crash_cycles(kills: int, seed: int) -> list[float]:
+def _same(a, b) -> bool:
+    return max(abs(x - y) for x, y in zip(a, b)) < 1e-9
+
+
+def _crash_cycles(kills: int, seed: int) -> list[dict]:
     rng = random.Random(seed)
     workdir = short_dir()
     state = workdir / "state.json"
-    ages: list[float] = []
+    probe = WriteProbe(workdir)
+    results: list[dict] = []
     k = 0
     expected_restore = None
     try:
@@ -48,12 +109,13 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
             d = DaemonProcess(workdir, "--device", "sim=sim?rate=250", "--device", f"dev=serial:{workdir / 'absent'}",
                               state=state)
             d.start()
+            started = time.monotonic()
             if expected_restore is not None:
                 with d.client() as c:
                     restored = c.get("dev").q
-                assert max(abs(a - b) for a, b in zip(restored, expected_restore)) < 1e-12, (cycle, restored)
+                assert _same(restored, expected_restore), (cycle, restored)
                 assert "state restored" in d.log_text()
-            accepted: dict[int, float] = {}  # k -> when the daemon's reply said it had it
+            acked: dict[int, float] = {}  # k -> when the daemon's reply said it had it (monotonic)
             stop, killing = threading.Event(), threading.Event()
             errors: list[BaseException] = []
 
@@ -64,7 +126,7 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
                         while not stop.is_set():
                             k += 1
                             c.set(_quat(k), device="dev")
-                            accepted[k] = time.monotonic()
+                            acked[k] = time.monotonic()
                 except OSError as exc:
                     if not killing.is_set():  # before the kill: a failure
                         errors.append(exc)
@@ -82,7 +144,7 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
                 t.start()
             time.sleep(rng.uniform(0.3, 1.5))
             killing.set()
-            t_kill = time.monotonic()
+            t_kill, t_kill_wall = time.monotonic(), time.time()
             d.kill9()
             stop.set()
             for t in threads:
@@ -90,40 +152,57 @@ def _crash_cycles(kills: int, seed: int) -> list[float]:
             assert not errors, errors
             leftovers = [p.name for p in workdir.iterdir() if p.name.startswith(".state.json.")]
             assert len(leftovers) <= 1, leftovers  # at most the one write the kill interrupted
+            write_s = probe.slowest(started, t_kill)
+            bound = max(INTERVAL_S, write_s) + write_s
             if not state.exists():
-                # Killed before its first write (a slow start on a loaded machine): only allowed
-                # while nothing it accepted is older than the bound, and only before any save.
+                # Killed before its first write: only before anything was ever saved.
                 assert expected_restore is None, f"kill {cycle}: the state file vanished"
-                saved = {}
+                saved, file_age = {}, None
             else:
                 saved = decode_state(state.read_bytes())  # valid: decodes, every entry good
                 assert "sim" in saved or expected_restore is None
+                # Its age counts from the first change this daemon had at the latest (a file older
+                # than that is the last run's, and the daemon had nothing to write before it).
+                first_change = min(acked.values(), default=None)
+                file_age = None if first_change is None else \
+                    t_kill_wall - max(state.stat().st_mtime, t_kill_wall - (t_kill - first_change))
             q = saved.get("dev")
-            if q is None or q == expected_restore:
-                # Not saved since this start: every value the daemon accepted must be younger than the bound.
-                age = t_kill - min(accepted.values()) if accepted else 0.0
-                q = q or (1.0, 0.0, 0.0, 0.0)
-            elif matches := [j for j in accepted if max(abs(a - b) for a, b in zip(_quat(j), q)) < 1e-9]:
-                age = max(0.0, t_kill - accepted[matches[-1]])
+            if q is None or (expected_restore is not None and _same(q, expected_restore)):
+                held = 0  # nothing this daemon was sent
+            elif matches := [j for j in acked if _same(_quat(j), q)]:
+                held = matches[-1]
             else:
                 # Accepted by the daemon, its reply cut by the kill before the client read it.
-                assert max(abs(a - b) for a, b in zip(_quat(k), q)) < 1e-9, (cycle, q)
-                age = 0.0
-            assert age <= AGE_BOUND_S, f"kill {cycle}: the state file was {age * 1000:.0f} ms old"
-            ages.append(age)
+                assert _same(_quat(k), q), (cycle, q)
+                held = k
+            newer = [j for j in acked if j > held]
+            # What the daemon had longest and the file does not hold: the first value after the file's.
+            missed = t_kill - acked[newer[0]] if newer else 0.0
+            assert missed <= bound, (f"kill {cycle}: the file misses a value the daemon had {missed * 1000:.0f} ms "
+                                     f"before the kill (bound {bound * 1000:.0f} ms: the interval and two "
+                                     f"writes of {write_s * 1000:.0f} ms)")
+            if file_age is not None:
+                assert file_age <= bound, f"kill {cycle}: the state file was {file_age * 1000:.0f} ms old " \
+                                          f"(bound {bound * 1000:.0f} ms)"
+            results.append({"missed": missed, "file_age": file_age, "write": write_s, "bound": bound})
             expected_restore = q
-        return ages
+        return results
     finally:
+        probe.stop()
         shutil.rmtree(workdir, ignore_errors=True)
 
 
 def test_kill_9_under_load_leaves_a_valid_recent_state_file():
-    ages = _crash_cycles(2, seed=1)
-    assert len(ages) == 2
+    results = _crash_cycles(2, seed=1)
+    assert len(results) == 2
 
 
 @pytest.mark.soak
 def test_soak_kill_9_at_a_hundred_random_moments():
-    ages = _crash_cycles(100, seed=2)
-    print(f"state file age at kill: max {max(ages) * 1000:.0f} ms, "
-          f"mean {sum(ages) / len(ages) * 1000:.0f} ms over {len(ages)} kills")
+    results = _crash_cycles(100, seed=2)
+    ages = [r["file_age"] for r in results if r["file_age"] is not None]
+    print(f"kill -9 x {len(results)}: missed at most {max(r['missed'] for r in results) * 1000:.0f} ms "
+          f"(mean {sum(r['missed'] for r in results) / len(results) * 1000:.0f}), state file at most "
+          f"{max(ages) * 1000:.0f} ms old (mean {sum(ages) / len(ages) * 1000:.0f}); bound at most "
+          f"{max(r['bound'] for r in results) * 1000:.0f} ms, slowest probe write "
+          f"{max(r['write'] for r in results) * 1000:.0f} ms")
