@@ -3,9 +3,13 @@
 Each fault has a bounded default-tier version and a long one under ``-m soak``.
 The device is a real pty behind a symlink (``helpers.pty_device``) written by
 this test, or ``python -m firmware_sim --pty`` in its own process where load
-matters (the flood).  Documented bounds (docs/serial-protocol.md 1.6 and
+matters (the flood).  Documented bound (docs/serial-protocol.md 1.6 and
 docs/reliability.md): a port that comes back is connected again within
-``RECONNECT_S``; the tests allow ``MARGIN_S`` on top for a loaded machine.
+``RECONNECT_S``.  What the test checks against it is the time from the replug
+to the daemon reporting the device connected, less the device's own time to
+answer GET_DESCRIPTOR (this test plays the device) and less the time the
+daemon's event loop was runnable but waiting for a CPU (``/proc/PID/task/PID/
+schedstat``): that is the machine's, not the daemon's.
 """
 
 from __future__ import annotations
@@ -23,8 +27,14 @@ from helpers.daemon import ROOT, DaemonProcess, poll, short_dir
 from helpers.pty_device import PtyDevice
 
 RECONNECT_S = 1.0  # documented: the port is retried every 0.5 s, then one HELLO round trip
-MARGIN_S = 2.0
 REPORTS_PER_CYCLE = 20
+
+
+def cpu_wait_s(task: str) -> float:
+    """How long a thread (``/proc/PID/task/TID``) has been runnable and waiting for a CPU, in all
+    (the second field of its schedstat)."""
+    with open(f"{task}/schedstat") as fh:
+        return int(fh.read().split()[1]) / 1e9
 
 
 def open_fds(pid: int) -> int:
@@ -61,17 +71,22 @@ def _vanish_cycles(cycles: int) -> None:
         pid = d.proc.pid
         q_before = None
         fds_first = None
-        reconnect_s: list[float] = []
+        loop_task = f"/proc/{pid}/task/{pid}"  # the daemon's event loop: its main thread
+        reconnect_s: list[float] = []  # replug -> connected, as this test saw it
+        own_s: list[float] = []  # the same without the device's answer and the loop's waits for a CPU
         t_us = 0
         for cycle in range(cycles):
             if cycle:
                 device.plug()
-            plugged_at = time.monotonic()
-            poll(device.requested, RECONNECT_S + MARGIN_S, interval=0.002, what=f"GET_DESCRIPTOR (cycle {cycle})")
+            plugged_at, waited = time.monotonic(), cpu_wait_s(loop_task)
+            poll(device.requested, interval=0.002, what=f"GET_DESCRIPTOR (cycle {cycle})")
+            asked_at = time.monotonic()
             device.boot(t_us)
-            poll(lambda: d.device("dev")["state"] == "connected", RECONNECT_S + MARGIN_S, interval=0.01,
-                 what=f"connected (cycle {cycle})")
-            reconnect_s.append(time.monotonic() - plugged_at)
+            booted_at = time.monotonic()
+            poll(lambda: d.device("dev")["state"] == "connected", interval=0.01, what=f"connected (cycle {cycle})")
+            connected_at, waited = time.monotonic(), cpu_wait_s(loop_task) - waited
+            reconnect_s.append(connected_at - plugged_at)
+            own_s.append(connected_at - plugged_at - (booted_at - asked_at) - waited)
             with d.client() as c:
                 q_now = c.get("dev").q
             if q_before is not None:
@@ -106,9 +121,10 @@ def _vanish_cycles(cycles: int) -> None:
         assert t["bytes"] == device.written
         assert t["bytes_skipped"] == cycles  # each boot's sync byte
         assert t["dropped_queue"] == 0
-        assert max(reconnect_s) < RECONNECT_S + MARGIN_S, reconnect_s
-        print(f"vanish: {cycles} reconnects, max {max(reconnect_s):.2f} s, mean "
-              f"{sum(reconnect_s) / len(reconnect_s):.2f} s (from replug to connected)")
+        assert max(own_s) <= RECONNECT_S, own_s
+        print(f"vanish: {cycles} reconnects, from replug to connected max {max(reconnect_s):.3f} s, mean "
+              f"{sum(reconnect_s) / len(reconnect_s):.3f} s; without the waits for a CPU max {max(own_s):.3f} s, "
+              f"mean {sum(own_s) / len(own_s):.3f} s")
         assert d.stop() == 0
     finally:
         d.stop()
@@ -135,7 +151,7 @@ def _stall(stall_s: float) -> None:
     d = DaemonProcess(workdir, "--device", f"dev=serial:{device.link}")
     d.start()
     try:
-        poll(device.requested, RECONNECT_S + MARGIN_S, interval=0.002, what="GET_DESCRIPTOR")
+        poll(device.requested, interval=0.002, what="GET_DESCRIPTOR")
         device.boot()
         poll(lambda: d.device("dev")["state"] == "connected", what="connected")
         device.reports(50, 1000)
