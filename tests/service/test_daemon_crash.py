@@ -102,6 +102,7 @@ def _crash_cycles(kills: int, seed: int) -> list[dict]:
     results: list[dict] = []
     k = 0
     expected_restore = None
+    d = None
     try:
         for cycle in range(kills):
             # 250 Hz: the sim runs inside the daemon, and at 1 kHz on this shared machine (load 15-20)
@@ -188,6 +189,8 @@ def _crash_cycles(kills: int, seed: int) -> list[dict]:
             expected_restore = q
         return results
     finally:
+        if d is not None:  # a failed cycle's daemon, not killed yet
+            d.stop()
         probe.stop()
         shutil.rmtree(workdir, ignore_errors=True)
 
