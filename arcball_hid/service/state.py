@@ -11,8 +11,10 @@ Rules:
   (even ``kill -9`` in the middle of a write) leaves either the old or the new
   file, never a torn one.
 * The daemon writes at most every ``interval_ms`` (default 100 ms) and only when
-  something changed (``StateFile.due(now_ns)``), so a crash loses at most that
-  much rotation and an idle daemon never touches the disk.
+  something changed (``StateFile.due(now_ns)``), so an idle daemon never touches
+  the disk, and a crash loses at most the changes of the last ``interval_ms`` plus
+  two writes' time (the write before and the one the crash interrupted;
+  docs/reliability.md, "The state file after a crash").
 * Reading never raises: a missing file is the first start; a corrupt file,
   or a bad entry in it, is logged and ignored (the devices start at identity).
   ``load`` also removes the temp files of writes a crash interrupted
