@@ -7,16 +7,16 @@ daemon had each one (its reply).  At a random moment the daemon is killed with
 SIGKILL; the state file must then decode, and the next start restores exactly
 what it holds.  Two kills in the default tier, a hundred under ``-m soak``.
 
-The bound (docs/reliability.md, "the state file after a crash"): writes start
+The bound (docs/reliability.md, "The state file after a crash"): writes start
 ``state_interval_ms`` apart while something changes, or as soon as the previous
 one ended if it took longer, and each holds every change the daemon had when it
 started.  So at a kill the file misses at most the changes of the last
 ``interval + 2 x write`` (the write before and the one in flight), and its mtime
 is at most that old.  A write's time (being woken, then write, fsync, rename,
-fsync of the directory) is the machine's, not the daemon's: ``probe_writes``
-measures it beside the daemon, in another process doing the same writes at the
-same interval in the same directory, and the bound of each kill uses the
-slowest probe write of that cycle.
+fsync of the directory) is the machine's, not the daemon's: ``WriteProbe``
+measures it beside the daemon, in another process doing the same writes the
+same way at the same interval in the same directory, and the bound of each kill
+uses the slowest probe write of that cycle.
 """
 
 from __future__ import annotations
@@ -38,21 +38,27 @@ from arcball_hid.service.state import decode_state
 
 INTERVAL_S = 0.1  # the default state_interval_ms
 
-# The probe: what the daemon's state loop does for one write, timed from when the write
-# was due to when it was on disk (the sleep's lateness and the write), one line per write.
+# The probe: what the daemon's state loop does for one write, the same way (an asyncio timer,
+# then write_atomic in a worker thread), timed from when the write was due to when the loop
+# had it back; one line per write, on the monotonic clock the test reads too.
 PROBE = """
-import sys, time
+import asyncio, sys
 from pathlib import Path
 from arcball_hid.service.state import encode_state, write_atomic
 path, interval = Path(sys.argv[1]), float(sys.argv[2])
 data = encode_state({"dev": (1.0, 0.0, 0.0, 0.0), "sim": (1.0, 0.0, 0.0, 0.0)})
-due = time.monotonic()
-while True:
-    time.sleep(max(0.0, due - time.monotonic()))
-    write_atomic(path, data)
-    done = time.monotonic()
-    print(due, done, flush=True)
-    due = max(due + interval, done)
+
+async def main():
+    loop = asyncio.get_running_loop()
+    due = loop.time()
+    while True:
+        await asyncio.sleep(max(0.0, due - loop.time()))
+        await asyncio.to_thread(write_atomic, path, data)
+        done = loop.time()
+        print(due, done, flush=True)
+        due = max(due + interval, done)
+
+asyncio.run(main())
 """
 
 
@@ -154,7 +160,7 @@ def _crash_cycles(kills: int, seed: int) -> list[dict]:
             leftovers = [p.name for p in workdir.iterdir() if p.name.startswith(".state.json.")]
             assert len(leftovers) <= 1, leftovers  # at most the one write the kill interrupted
             write_s = probe.slowest(started, t_kill)
-            bound = max(INTERVAL_S, write_s) + write_s
+            bound = INTERVAL_S + 2 * write_s
             if not state.exists():
                 # Killed before its first write: only before anything was ever saved.
                 assert expected_restore is None, f"kill {cycle}: the state file vanished"
@@ -185,7 +191,8 @@ def _crash_cycles(kills: int, seed: int) -> list[dict]:
             if file_age is not None:
                 assert file_age <= bound, f"kill {cycle}: the state file was {file_age * 1000:.0f} ms old " \
                                           f"(bound {bound * 1000:.0f} ms)"
-            results.append({"missed": missed, "file_age": file_age, "write": write_s, "bound": bound})
+            results.append({"missed": missed, "file_age": file_age, "write": write_s, "bound": bound,
+                            "margin": bound - max(missed, file_age or 0.0)})
             expected_restore = q
         return results
     finally:
@@ -207,5 +214,6 @@ def test_soak_kill_9_at_a_hundred_random_moments():
     print(f"kill -9 x {len(results)}: missed at most {max(r['missed'] for r in results) * 1000:.0f} ms "
           f"(mean {sum(r['missed'] for r in results) / len(results) * 1000:.0f}), state file at most "
           f"{max(ages) * 1000:.0f} ms old (mean {sum(ages) / len(ages) * 1000:.0f}); bound at most "
-          f"{max(r['bound'] for r in results) * 1000:.0f} ms, slowest probe write "
-          f"{max(r['write'] for r in results) * 1000:.0f} ms")
+          f"{max(r['bound'] for r in results) * 1000:.0f} ms (the least {min(r['bound'] for r in results) * 1000:.0f}), "
+          f"slowest probe write {max(r['write'] for r in results) * 1000:.0f} ms, "
+          f"least margin {min(r['margin'] for r in results) * 1000:.0f} ms")
