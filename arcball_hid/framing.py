@@ -328,7 +328,9 @@ class SequenceTracker:
         ahead = (seq - self.highest) % SEQ_MOD
         if ahead and ahead < SEQ_MOD // 2:
             self.highest = seq
-            self._mask = ((self._mask << ahead) | 1) & ((1 << self.window) - 1)
+            # A jump of a window or more shifts every bit out; shifting by it would build an
+            # integer of ``ahead`` bits first (256 MiB for a jump of 2**31).
+            self._mask = ((self._mask << ahead) | 1) & ((1 << self.window) - 1) if ahead < self.window else 1
             self.lost += ahead - 1
             return "new", ahead - 1
         behind = (self.highest - seq) % SEQ_MOD

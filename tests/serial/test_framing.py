@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import random
 import re
+import tracemalloc
 import zlib
 from pathlib import Path
 
@@ -267,6 +268,19 @@ def test_sequence_tracker_window_and_resync():
     assert tracker.observe(102) == ("resync", 0)  # 8 back: the device restarted
     assert tracker.observe(103) == ("new", 0)
     assert (tracker.lost, tracker.reordered, tracker.resyncs) == (8, 1, 1)
+
+
+def test_sequence_tracker_jumping_far_ahead_builds_no_huge_integer():
+    tracker = SequenceTracker(window=64)
+    tracker.observe(5)
+    tracemalloc.start()
+    try:
+        assert tracker.observe(5 + 2**31 - 1) == ("new", 2**31 - 2)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 * 1024, f"{peak} bytes for one frame"
+    assert tracker.observe(5 + 2**31 - 2) == ("late", 0)  # the window below the new highest is intact
 
 
 def test_time_unwrapper_allows_small_backward_steps():
