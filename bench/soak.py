@@ -28,8 +28,10 @@ the median of the last five; "first" and "last" are the first and last
 quarters of the samples after warm-up:
 
 1. RSS:  end - start <= 4 MiB + 1 % of start, and no sample over start + 16 MiB.
-2. fds:  the most open descriptors in "last" <= the most in "first" (a state
-   write holds two for a moment, so single samples vary; a leak grows).
+2. fds:  the fewest open descriptors in "last" <= the fewest in "first" (a
+   leak raises the floor), and the most in "last" <= the most in "first" +
+   ``WRITE_FDS`` (a state write holds its directory and its temp file open
+   for a moment, so whether a sample catches one is chance).
 3. CPU:  the mean of "last" <= 1.5 x the mean of "first" + 5 points.
 4. latency: the median of the intervals' p99 in "last" <= 2 x that in "first"
    + 5 ms, and the ``get`` round trip's median likewise.  The stream latency is
@@ -64,6 +66,10 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from arcball_hid.client import Client  # noqa: E402
+
+# What a state write holds open while it runs (arcball_hid/service/state.py write_atomic: the
+# directory and the temp file).
+WRITE_FDS = 2
 
 FIELDS = ("t_s", "rss_mib", "fds", "cpu_pct", "get_ms", "lat_p50_ms", "lat_p99_ms", "messages", "frames_ok",
           "lost", "corrupt")
@@ -236,8 +242,11 @@ def verdict(samples: list[dict[str, float]], rate: float, errors: list[str]) -> 
         fails.append(f"RSS peaked at {peak:.1f} MiB, over {start:.1f} + 16")
     q = max(2, len(after) // 4)
     first, last = after[:q], after[-q:]
+    floor_first, floor_last = min(s["fds"] for s in first), min(s["fds"] for s in last)
+    if floor_last > floor_first:
+        fails.append(f"open descriptors grew after warm-up: at least {floor_first} early, {floor_last} late")
     fd_first, fd_last = max(s["fds"] for s in first), max(s["fds"] for s in last)
-    if fd_last > fd_first:
+    if fd_last > fd_first + WRITE_FDS:
         fails.append(f"open descriptors grew after warm-up: at most {fd_first} early, {fd_last} late")
     cpu_first, cpu_last = statistics.mean(s["cpu_pct"] for s in first), statistics.mean(s["cpu_pct"] for s in last)
     if cpu_last > 1.5 * cpu_first + 5:

@@ -32,9 +32,15 @@ def test_a_steady_run_passes(soak):
     assert soak.verdict(samples(fds=lambda i: 17 + (i % 7 == 0)), 1000, []) == []
 
 
+def test_a_state_write_caught_late_only_is_not_a_leak(soak):
+    # Run 3 of the soak tier: 24 descriptors in every early sample, a write's two caught late.
+    assert soak.verdict(samples(fds=lambda i: 26 if i == 55 else 24), 1000, []) == []
+
+
 @pytest.mark.parametrize("broken, words", [
     (dict(rss=lambda i: 40.0 + 0.2 * i), "RSS grew"),
     (dict(fds=lambda i: 17 + i // 10), "descriptors grew"),
+    (dict(fds=lambda i: 17 + 3 * (i == 55)), "descriptors grew"),  # more at once than a state write holds
     (dict(lat=lambda i: 1.0 + i), "latency p99 grew"),
     (dict(messages=lambda i: 0 if 30 <= i < 36 else 900), "no message"),
 ])
