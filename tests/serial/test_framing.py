@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import random
 import re
+import tracemalloc
 import zlib
 from pathlib import Path
 
@@ -269,6 +270,19 @@ def test_sequence_tracker_window_and_resync():
     assert (tracker.lost, tracker.reordered, tracker.resyncs) == (8, 1, 1)
 
 
+def test_sequence_tracker_jumping_far_ahead_builds_no_huge_integer():
+    tracker = SequenceTracker(window=64)
+    tracker.observe(5)
+    tracemalloc.start()
+    try:
+        assert tracker.observe(5 + 2**31 - 1) == ("new", 2**31 - 2)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 * 1024, f"{peak} bytes for one frame"
+    assert tracker.observe(5 + 2**31 - 2) == ("late", 0)  # the window below the new highest is intact
+
+
 def test_time_unwrapper_allows_small_backward_steps():
     unwrap = TimeUnwrapper()
     assert [unwrap.unwrap(t) for t in (10, 5, 0xFFFFFFF0, 20)] == [10, 5, -16, 20]
@@ -313,8 +327,17 @@ def test_fuzz_arbitrary_bytes_never_raise_nor_invent_frames(data, split):
     _check_no_phantom(data, [], split)
 
 
-@given(st.randoms(use_true_random=False), st.binary(max_size=64))
-def test_fuzz_damaged_streams_yield_only_sent_frames(rng, prefix):
+# The damage comes from a random.Random seeded by one drawn integer, not from st.randoms():
+# that one makes every call the test body makes a choice of hypothesis's own, so the shape of
+# a case's choices is the body's control flow (how many frames, which damage, their lengths),
+# and the soak run of it failed with FlakyStrategyDefinition on a replay.  Drawn this way a
+# case is two choices of fixed kinds, a seed and a prefix, and a seed always gives the same case.
+SEEDS = st.integers(min_value=0, max_value=2**64 - 1)
+
+
+@given(SEEDS, st.binary(max_size=64))
+def test_fuzz_damaged_streams_yield_only_sent_frames(seed, prefix):
+    rng = random.Random(seed)
     sent: list[tuple[int, bytes]] = []
     wire = prefix + _fuzz_case(rng, sent)
     _check_no_phantom(wire, sent, rng.randrange(len(wire) + 1))
@@ -326,8 +349,9 @@ def test_minimum_frame_is_fourteen_bytes():
 
 @pytest.mark.soak
 @settings(max_examples=5000, deadline=None)
-@given(st.randoms(use_true_random=False), st.binary(max_size=512))
-def test_soak_fuzz_damaged_streams(rng, prefix):
+@given(SEEDS, st.binary(max_size=512))
+def test_soak_fuzz_damaged_streams(seed, prefix):
+    rng = random.Random(seed)
     sent: list[tuple[int, bytes]] = []
     wire = prefix + _fuzz_case(rng, sent) + _fuzz_case(rng, sent)
     _check_no_phantom(wire, sent, rng.randrange(len(wire) + 1))
