@@ -27,6 +27,12 @@ Scenarios (the goals of issue 16, as ratios to the floor):
 
     .venv/bin/python bench/bench_cost.py                   # all, ~2 min
     .venv/bin/python bench/bench_cost.py --only 1k-60 --trials 2 --seconds 3
+    .venv/bin/python bench/bench_cost.py --without-stages   # + the daemon without its stages
+
+``--without-stages`` adds two more systems to the ABAB rounds: the daemon
+with its HID decode and pipeline cut out, and with its frame decode cut out
+too (``bench/stubbed_daemon.py``).  The differences are what those stages cost
+in place, and the last is the cost of the daemon's structure alone.
 """
 
 from __future__ import annotations
@@ -77,12 +83,14 @@ def start_relay(tmp: Path, link: str):
     return relay, sock_path
 
 
-def start_daemon(tmp: Path, link: str, extra: list[str]) -> tuple[subprocess.Popen, str]:
-    """bench_latency's daemon, with extra ``run`` arguments (a config file, say)."""
+def start_daemon(tmp: Path, link: str, extra: list[str], cut: str | None = None) -> tuple[subprocess.Popen, str]:
+    """bench_latency's daemon, with extra ``run`` arguments (a config file, say); with
+    ``cut``, ``stubbed_daemon.py``'s daemon without those stages."""
     sock = str(tmp / "d.sock")
     env = dict(os.environ, XDG_CONFIG_HOME=str(tmp / "cfg"), PYTHONPATH=str(bl.ROOT))
+    command = ["-m", "arcball_hid"] if cut is None else [str(Path(__file__).with_name("stubbed_daemon.py")), cut]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "arcball_hid", "run", "--device", f"bench=serial:{link}", "--socket", sock,
+        [sys.executable, *command, "run", "--device", f"bench=serial:{link}", "--socket", sock,
          "--state", str(tmp / "state.json"), "--log-level", "warning", *extra],
         env=env,
     )
@@ -147,7 +155,8 @@ def wakeups(pid: int) -> int:
 
 
 class System:
-    """One system under test (floor or daemon) on its own pty, kept running for the whole bench."""
+    """One system under test (floor, daemon, or a daemon without some stages: ``cut-pipeline``,
+    ``cut-framing``) on its own pty, kept running for the whole bench."""
 
     def __init__(self, kind: str, tmp: Path, extra: list[str] = ()) -> None:
         self.kind = kind
@@ -158,7 +167,8 @@ class System:
         if kind == "floor":
             self.proc, self.sock = start_relay(d, link)
         else:
-            self.proc, self.sock = start_daemon(d, link, list(extra))
+            cut = kind.removeprefix("cut-") if kind.startswith("cut-") else None
+            self.proc, self.sock = start_daemon(d, link, list(extra), cut)
 
     def trial(self, rate: int, subs: int, sub_rate: float, seconds: float, t0: int) -> dict:
         counter = start_counter(self.sock, subs, sub_rate, relay=self.kind == "floor")
@@ -252,20 +262,26 @@ def main() -> int:
                     help="pass ARG to the daemon's run command (repeat; e.g. --daemon-arg=--config=FILE)")
     ap.add_argument("--stages", action="store_true",
                     help="also time each hot-path stage in this process (warm, us per report)")
+    ap.add_argument("--without-stages", action="store_true",
+                    help="also run the daemon without its HID decode and pipeline, and without its frame "
+                         "decode too (bench/stubbed_daemon.py): what the stages cost in place")
     args = ap.parse_args()
     chosen = args.only or list(SCENARIOS)
     per_report: dict[str, tuple[float, float]] = {}
+    cut_kinds = ["cut-pipeline", "cut-framing"] if args.without_stages else []
+    per_report_cut: dict[str, dict[str, float]] = {}
     failed = False
     with tempfile.TemporaryDirectory(prefix="abc-") as tmpdir:
         tmp = Path(tmpdir)
-        systems = [System("floor", tmp), System("daemon", tmp, args.daemon_arg)]
+        systems = [System("floor", tmp), System("daemon", tmp, args.daemon_arg),
+                   *(System(kind, tmp, args.daemon_arg) for kind in cut_kinds)]
         try:
             t0 = 1_000_000
             print(f"{'scenario':<8} {'floor %':>8} {'daemon %':>9} {'ratio':>6} {'wake/s floor':>13} "
                   f"{'wake/s daemon':>14}  delivered")
             for name in chosen:
                 rate, subs, sub_rate = SCENARIOS[name]
-                results: dict[str, list[dict]] = {"floor": [], "daemon": []}
+                results: dict[str, list[dict]] = {system.kind: [] for system in systems}
                 for _ in range(args.trials):
                     for system in systems:
                         results[system.kind].append(system.trial(rate, subs, sub_rate, args.seconds, t0))
@@ -286,6 +302,12 @@ def main() -> int:
                       flush=True)
                 if rate:
                     per_report[name] = (1e4 * f / rate, 1e4 * d / rate)  # % of a core -> us per report
+                    per_report_cut[name] = {kind: 1e4 * statistics.median(r["cpu"] for r in results[kind]) / rate
+                                            for kind in cut_kinds}
+                    for kind in cut_kinds:  # a cut daemon that delivers less would look cheaper than it is
+                        short = [r for r in results[kind] if not sub_rate and r["lines_min"] < r["written"]]
+                        if short:
+                            print(f"  warning: {kind} delivered {short[0]['lines_min']}/{short[0]['written']}")
         finally:
             for system in systems:
                 system.stop()
@@ -293,6 +315,14 @@ def main() -> int:
         print("\nCPU per report (us): relay, daemon, daemon - relay, and the most the daemon may spend for 2x (= relay)")
         for name, (f, d) in per_report.items():
             print(f"  {name:<8} {f:7.1f} {d:8.1f} {d - f:8.1f} {f:8.1f}")
+    if cut_kinds and per_report:
+        print("\nThe daemon without stages (us per report; ratio to the relay): what is left is the daemon's structure")
+        print(f"  {'scenario':<8} {'daemon':>14} {'no decode+pipeline':>20} {'no frame decode either':>24}"
+              f" {'decode+pipeline':>16} {'frame decode':>13}")
+        for name, (f, d) in per_report.items():
+            p, fr = per_report_cut[name]["cut-pipeline"], per_report_cut[name]["cut-framing"]
+            print(f"  {name:<8} {d:7.1f} ({d / f:4.2f}x) {p:11.1f} ({p / f:4.2f}x) {fr:15.1f} ({fr / f:4.2f}x)"
+                  f" {d - p:16.1f} {p - fr:13.1f}")
     if args.stages:
         costs = stage_costs()
         print("\nhot-path stages in this process, warm (us per report; a lower bound of their cost in the daemon):")
