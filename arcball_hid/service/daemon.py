@@ -21,7 +21,8 @@ Rules:
   a stage while it handles a read is logged and that read skipped (counted in
   the device's ``errors``), one anywhere else in a device's task is logged and
   the device restarted after a pause.
-* The socket file is watched (every ``SOCKET_CHECK_S``): deleted under the
+* The socket file is watched (inotify, ``socket_watch``; every ``SOCKET_CHECK_S``
+  while a problem is pending or without inotify): deleted under the
   running daemon, it is bound again at the same path (logged once); replaced
   by someone else's file or socket, it is left alone and ``status`` says so
   (``socket.problem``), the clients already connected are served on, and it
@@ -59,12 +60,13 @@ from arcball_hid.service import systemd
 from arcball_hid.service.loop import loop_name
 from arcball_hid.service.runner import STOP_WAIT_S, DeviceRunner
 from arcball_hid.service.server import ClientSession, Limits, Server
+from arcball_hid.service.socket_watch import SocketWatch
 from arcball_hid.sources.web import WebSource
 from arcball_hid.service.state import StateFile
 
 log = logging.getLogger("arcball_hid.service.daemon")
 
-SOCKET_CHECK_S = 1.0  # how often the daemon checks that its socket file is still its own
+SOCKET_CHECK_S = 1.0  # how often the socket file is checked without inotify, or while it is not ours
 
 
 # ---------------------------------------------------------------------------
@@ -490,10 +492,27 @@ class Daemon:
         systemd.notify(f"STATUS=serving {len(self.devices)} device(s) on {self.socket_path}")
 
     async def _watch_socket(self) -> None:
-        """Every SOCKET_CHECK_S: is the socket file still ours?  See the module rules."""
-        while True:
-            await asyncio.sleep(SOCKET_CHECK_S)
-            await self.check_socket()
+        """Is the socket file still ours?  Checked whenever inotify says its name or directory
+        changed (``socket_watch``: an idle daemon sets no timer for it), and every
+        SOCKET_CHECK_S while a problem is pending or where inotify is not to be had."""
+        watch: SocketWatch | None = None
+        try:
+            while True:
+                if watch is None or not watch.alive:
+                    if watch is not None:
+                        watch.close()
+                    watch = SocketWatch.open(self.socket_path)
+                    # A change before the watch was set would go unseen: look once now.
+                    await self.check_socket()
+                if watch is None:
+                    await asyncio.sleep(SOCKET_CHECK_S)
+                else:
+                    pending = self.socket_status["problem"] is not None
+                    await watch.wait(SOCKET_CHECK_S if pending else None)
+                await self.check_socket()
+        finally:
+            if watch is not None:
+                watch.close()
 
     async def check_socket(self) -> None:
         """One check of the socket file: bind again if it was deleted, report it if it was replaced."""
