@@ -710,6 +710,7 @@ class Server:
         self.endpoints: list[Endpoint] = []
         self._servers: list[asyncio.AbstractServer] = []
         self._unix_paths: list[tuple[Path, int, int]] = []  # (path, st_dev, st_ino) we bound
+        self._unix_servers: dict[Path, asyncio.AbstractServer] = {}  # the listener at each path
         self._dirty: set[ClientSession] = set()
         self._flush_scheduled = False
         self.addresses: list[str] = []
@@ -753,10 +754,24 @@ class Server:
         except BaseException:
             sock.close()
             raise
+        self._forget_unix(path)  # bound again (the file was deleted): the old listener is unreachable
         self._unix_paths.append((path, st.st_dev, st.st_ino))
+        self._unix_servers[path] = server
         self._servers.append(server)
         self.addresses.append(f"unix:{path}")
         log.info("listening socket=%s mode=%o control=%s", path, mode, control or "policy")
+
+    def _forget_unix(self, path: Path) -> None:
+        """Stop listening on the socket bound at ``path`` before, if any: its file is gone, so no
+        one can connect to it.  Its clients stay connected (``Server.close`` closes only the
+        listening socket)."""
+        old = self._unix_servers.pop(path, None)
+        if old is None:
+            return
+        old.close()
+        self._servers.remove(old)
+        self._unix_paths = [entry for entry in self._unix_paths if entry[0] != path]
+        self.addresses.remove(f"unix:{path}")
 
     async def listen_tcp(self, host: str, port: int, *, allow_remote: bool = False, control: bool = False,
                          max_clients: int | None = None) -> int:
@@ -808,6 +823,7 @@ class Server:
         for server in self._servers:
             await server.wait_closed()
         self._servers.clear()
+        self._unix_servers.clear()
         for path, dev, ino in self._unix_paths:
             # Gone already, or its directory with it: there is nothing left to clean up, and
             # shutdown must go on for the other paths.

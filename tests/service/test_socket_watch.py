@@ -93,6 +93,15 @@ def test_the_directory_removed_makes_the_watch_stale(workdir):
     asyncio.run(main())
 
 
+async def _ping(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> bytes:
+    writer.write(b'{"cmd":"ping","id":1}\n')
+    await writer.drain()
+    while True:
+        line = await asyncio.wait_for(reader.readline(), WAIT_S)
+        if not line or b'"hello"' not in line:  # past the greeting
+            return line
+
+
 def test_an_idle_daemon_notices_its_socket_deleted_and_replaced_with_no_timer(workdir, monkeypatch):
     monkeypatch.setattr(daemon_module, "SOCKET_CHECK_S", 3600.0)  # polling would never come
 
@@ -102,10 +111,16 @@ def test_an_idle_daemon_notices_its_socket_deleted_and_replaced_with_no_timer(wo
         sock = workdir / "d.sock"
         try:
             status = daemon.socket_status
+            reader, writer = await asyncio.open_unix_connection(str(sock))  # before the deletion
             await asyncio.sleep(0.05)  # the watch is set
             sock.unlink()
             await _until(lambda: status["rebinds"] == 1, "the rebind after the deletion")
             assert _connects(sock) and status["problem"] is None
+            # One listener at the path, not the unreachable old one beside it; the client that
+            # connected to the old one is served on.
+            assert daemon.server.addresses == [f"unix:{sock}"]
+            assert b'"ok"' in await _ping(reader, writer)
+            writer.close()
             sock.unlink()
             sock.write_text("someone else's file\n")
             await _until(lambda: status["problem"] is not None, "the replacement reported")
