@@ -56,7 +56,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import bench_latency as bl  # noqa: E402
 from arcball_hid.client import Client  # noqa: E402
-from helpers.browser import launch  # noqa: E402
+from helpers.browser import launch, wait_for_js  # noqa: E402
 
 
 def start_daemon(tmp: Path, link: str) -> tuple[subprocess.Popen, str, str]:
@@ -108,7 +108,7 @@ def main() -> int:
             pw, browser = launch()
             page = browser.new_page(viewport={"width": 480, "height": 360})
             page.goto(url + "?device=bench")
-            page.wait_for_function("window.arcballView && arcballView.connected && arcballView.status")
+            wait_for_js(page, "window.arcballView && arcballView.connected && arcballView.status")
             cdp = page.context.new_cdp_session(page)
             cdp.send("Performance.enable", {"timeDomain": "timeTicks"})
             metrics = {m["name"]: m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]}

@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from arcball_hid import wire  # noqa: E402
-from helpers.browser import launch  # noqa: E402
+from helpers.browser import launch, wait_for_js  # noqa: E402
 from helpers.daemon import DaemonProcess, poll, short_dir  # noqa: E402
 
 OUT = ROOT / "docs" / "img"
@@ -35,7 +35,7 @@ def main() -> int:
         pw, browser = launch()
         page = browser.new_page(viewport=VIEWPORT)
         page.goto(daemon.status()["web"]["url"])
-        page.wait_for_function("window.arcballView && arcballView.applied && arcballView.status")
+        wait_for_js(page, "window.arcballView && arcballView.applied && arcballView.status")
 
         def drag(phase: str, x: float, y: float, buttons: int = 0) -> None:
             with daemon.client() as c:
@@ -44,7 +44,7 @@ def main() -> int:
         def shot(name: str) -> None:
             with daemon.client() as c:
                 seq = c.get("web").seq
-            page.wait_for_function("s => arcballView.applied && arcballView.applied.device === 'web' && "
+            wait_for_js(page, "s => arcballView.applied && arcballView.applied.device === 'web' && "
                                    "arcballView.drawnSeq >= s", arg=seq)
             page.screenshot(path=str(OUT / name))
             print(OUT / name)
@@ -66,7 +66,7 @@ def main() -> int:
         drag("hover", 0.0, 0.0)
         # 4. the simulator's trackball playing its gesture, with the device corner
         page.evaluate("arcballView.selected = 'sim'; arcballView.applied = null")
-        page.wait_for_function("arcballView.applied && arcballView.applied.device === 'sim' && "
+        wait_for_js(page, "arcballView.applied && arcballView.applied.device === 'sim' && "
                                "arcballView.applied.dragging")
         page.screenshot(path=str(OUT / "web-sim.png"))
         print(OUT / "web-sim.png")

@@ -24,6 +24,9 @@ Rules:
   http://localhost:PORT, the named host's) or absent (a program, not a
   browser page); any other gets HTTP 403 before the upgrade, so a page from
   another site the user visits cannot read the stream or drive the device.
+* Every request's ``Host`` must be one of the origins' names when the endpoint
+  is bound to a loopback address (``host_allowed``: a rebound DNS name gets
+  HTTP 403), so another site cannot read even the page.
 * Other GETs are the page's files, by name from ``PAGE_FILES``; anything else
   is a 404.  Each HTTP response closes its connection (no keep-alive: the
   page is five files, fetched once).
@@ -210,6 +213,13 @@ class WebConnection(asyncio.Protocol):
 
     # -- HTTP -------------------------------------------------------------------------
     def _on_request(self, request: Request) -> None:
+        hosts = request.headers.get_all("Host")
+        if not self.endpoint.host_allowed(hosts):
+            self.endpoint.counters["bad_host"] += 1
+            log.warning("web: refused a request for host %r: not a name of this endpoint (DNS rebinding?)",
+                        ", ".join(hosts))
+            self.proto.send_response(_response(403, "Forbidden", b"host not allowed\n", "text/plain; charset=utf-8"))
+            return
         path = request.path.partition("?")[0]
         if path == WS_PATH:
             response = self.proto.accept(request)
@@ -283,7 +293,7 @@ class WebEndpoint:
         self.fallback_port = fallback_port
         self.origins: list[Origin | None] = []
         self.connections: set[WebConnection] = set()
-        self.counters = {"websockets": 0, "refused": 0, "files": 0, "not_found": 0}
+        self.counters = {"websockets": 0, "refused": 0, "files": 0, "not_found": 0, "bad_host": 0}
         self._server: asyncio.AbstractServer | None = None
         self._files: dict[str, bytes] = {}
 
@@ -324,6 +334,23 @@ class WebEndpoint:
         await self._server.wait_closed()
         self._server = None
 
+    def host_allowed(self, hosts: Sequence[str]) -> bool:
+        """May a request with these ``Host`` headers be answered?
+
+        DNS rebinding: a page of another site whose name the attacker then points at
+        127.0.0.1 reaches a loopback endpoint as its own origin, with its own name in
+        ``Host``.  A loopback endpoint therefore answers only the names of its
+        origins (127.0.0.1, localhost, [::1] and the configured ones, with the port).
+        One bound elsewhere is reachable by any name on purpose; a request with no
+        ``Host`` comes from a program, not a browser (browsers always send one).
+        """
+        if self.host not in LOOPBACK or not hosts:
+            return True
+        if len(hosts) > 1:
+            return False
+        names = {origin.partition("://")[2].lower() for origin in self.origins if origin is not None}
+        return hosts[0].strip().lower() in names
+
     def file_response(self, path: str) -> Response:
         if path == "/favicon.ico":  # browsers ask for it; the page has none
             return _response(204, "No Content", b"", "text/plain; charset=utf-8")
@@ -362,6 +389,10 @@ def _response(status: int, phrase: str, body: bytes, content_type: str) -> Respo
         ("X-Content-Type-Options", "nosniff"),
         # The page is only ever shown here, never framed by another site.
         ("X-Frame-Options", "DENY"),
+        # The page runs only its own files: its scripts and the WebSocket from this origin,
+        # its one inline <style>; nothing from elsewhere, no forms, no <base>.
+        ("Content-Security-Policy", "default-src 'self'; style-src 'self' 'unsafe-inline'; connect-src 'self'; "
+                                    "base-uri 'none'; form-action 'none'; frame-ancestors 'none'"),
         # Cross-origin isolation: the page's clock then has microsecond resolution (the
         # latency stamps), and no other site's window can hold a reference to it.
         ("Cross-Origin-Opener-Policy", "same-origin"),

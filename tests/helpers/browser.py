@@ -10,6 +10,7 @@ skipped with that reason.
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -49,3 +50,17 @@ def launch():
         pw.stop()
         unavailable(f"Chromium would not start: {exc}")
     return pw, browser
+
+
+def wait_for_js(page, expression: str, arg=None, timeout: float = 30000) -> None:
+    """Until ``page.evaluate(expression, arg)`` is truthy (``timeout`` in ms, as Playwright's).
+
+    Not ``page.wait_for_function``: its polling turns the string into code inside
+    the page, which the viewer page's Content-Security-Policy (no 'unsafe-eval')
+    forbids, as it should.  ``evaluate`` goes through the DevTools protocol, which
+    the policy does not govern, so the page runs under its real policy here."""
+    deadline = time.monotonic() + timeout / 1000
+    while not page.evaluate(expression, arg):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} ms waiting for: {expression}")
+        time.sleep(0.02)

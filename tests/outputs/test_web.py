@@ -80,6 +80,30 @@ def test_the_page_files_are_served_and_nothing_else(daemon):
     assert exc.value.code == 404
 
 
+def _get(port: int, host: str | None, path: str = "/") -> bytes:
+    """One raw HTTP request with this Host header (None: none at all); the response's status line."""
+    head = f"GET {path} HTTP/1.1\r\n" + (f"Host: {host}\r\n" if host is not None else "") + "\r\n"
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        s.sendall(head.encode())
+        return s.makefile("rb").readline()
+
+
+def test_a_rebound_dns_name_is_refused_and_the_page_runs_under_a_policy(daemon):
+    """DNS rebinding: another site's name pointed at 127.0.0.1 reaches the endpoint with
+    that name in Host; a loopback endpoint answers only its own names."""
+    port = int(web(daemon)["url"].rsplit(":", 1)[1].rstrip("/"))
+    before = web(daemon)["counters"]["bad_host"]
+    for host in (f"evil.example:{port}", "evil.example", f"127.0.0.1.evil.example:{port}", f"localhost:{port + 1}"):
+        assert _get(port, host).startswith(b"HTTP/1.1 403 "), host
+        assert _get(port, host, "/ws").startswith(b"HTTP/1.1 403 "), host
+    assert web(daemon)["counters"]["bad_host"] == before + 8
+    for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"LOCALHOST:{port}", f"[::1]:{port}", None):
+        assert _get(port, host).startswith(b"HTTP/1.1 200 "), host
+    with urllib.request.urlopen(web(daemon)["url"], timeout=10) as r:
+        policy = r.headers["Content-Security-Policy"]
+    assert "default-src 'self'" in policy and "frame-ancestors 'none'" in policy and "unsafe-eval" not in policy
+
+
 def test_another_origin_is_refused_before_the_upgrade(daemon):
     with pytest.raises(InvalidStatus) as exc:
         connect(web(daemon)["ws"], origin="http://evil.example", open_timeout=10)

@@ -21,7 +21,7 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 
 import numpy as np
 import pytest
-from helpers.browser import launch
+from helpers.browser import launch, wait_for_js
 from helpers.daemon import ROOT, DaemonProcess, poll, short_dir
 from PIL import Image
 
@@ -57,8 +57,10 @@ def page(daemon, browser):
     p = browser.new_page(viewport=VIEWPORT)
     errors: list[str] = []
     p.on("pageerror", lambda exc: errors.append(str(exc)))
+    # The page runs under its own Content-Security-Policy: a violation is a console error.
+    p.on("console", lambda msg: errors.append(msg.text) if "Content Security Policy" in msg.text else None)
     p.goto(daemon.status()["web"]["url"])
-    p.wait_for_function("window.arcballView && arcballView.applied && arcballView.status && arcballView.webDevice")
+    wait_for_js(p, "window.arcballView && arcballView.applied && arcballView.status && arcballView.webDevice")
     yield p
     assert errors == []
     p.close()
@@ -66,7 +68,7 @@ def page(daemon, browser):
 
 def show(page, device: str) -> None:
     page.evaluate("d => { arcballView.selected = d; arcballView.applied = null; }", device)
-    page.wait_for_function("d => arcballView.applied && arcballView.applied.device === d", arg=device)
+    wait_for_js(page, "d => arcballView.applied && arcballView.applied.device === d", arg=device)
 
 
 def drag(daemon, phase: str, x: float, y: float, buttons: int = 0) -> None:
@@ -76,7 +78,7 @@ def drag(daemon, phase: str, x: float, y: float, buttons: int = 0) -> None:
 
 def wait_drawn(page, seq: int) -> dict:
     """Until the page has drawn the web device's message ``seq`` (or a later one): that message."""
-    page.wait_for_function("s => arcballView.applied && arcballView.applied.device === 'web' && "
+    wait_for_js(page, "s => arcballView.applied && arcballView.applied.device === 'web' && "
                            "arcballView.drawnSeq >= s", arg=seq)
     return page.evaluate("arcballView.applied")
 
@@ -119,7 +121,7 @@ def test_the_simulated_gesture_turns_the_object(page):
     show(page, "sim")
     before, q0 = screenshot(page), page.evaluate("arcballView.q")
     # The demo gesture drags the ball: wait until the object has turned by 10 degrees.
-    page.wait_for_function("q0 => { const q = arcballView.q; const d = Math.abs(q[0]*q0[0] + q[1]*q0[1] + "
+    wait_for_js(page, "q0 => { const q = arcballView.q; const d = Math.abs(q[0]*q0[0] + q[1]*q0[1] + "
                            "q[2]*q0[2] + q[3]*q0[3]); return 2 * Math.acos(Math.min(1, d)) > 0.17; }", arg=q0,
                            timeout=20000)
     after = screenshot(page)
@@ -255,7 +257,7 @@ def test_a_page_from_another_origin_is_refused(daemon, browser, tmp_path):
     p = browser.new_page()
     try:
         p.goto(f"http://127.0.0.1:{other.server_address[1]}/index.html")
-        p.wait_for_function("window.result !== undefined")
+        wait_for_js(p, "window.result !== undefined")
         assert p.evaluate("window.result") == "refused"
     finally:
         p.close()
@@ -301,12 +303,12 @@ def test_the_page_reconnects_when_the_daemon_comes_back(browser):
     second = None
     try:
         p.goto(url)
-        p.wait_for_function("window.arcballView && arcballView.connected")
+        wait_for_js(p, "window.arcballView && arcballView.connected")
         first.stop()
-        p.wait_for_function("!arcballView.connected")
+        wait_for_js(p, "!arcballView.connected")
         # The same port again, a new daemon: the page's client finds it by itself (backoff).
         second = DaemonProcess(workdir, "--device", "sim?gesture=rest", "--web", f"127.0.0.1:{port}").start()
-        p.wait_for_function("arcballView.connected && arcballView.client.hello !== null", timeout=30000)
+        wait_for_js(p, "arcballView.connected && arcballView.client.hello !== null", timeout=30000)
         with second.client() as c:
             c.request(wire.Drag, phase="hover", x=0.1, y=0.1, device="web")
         assert p.evaluate("arcballView.devices") == ["sim", "web"]

@@ -113,7 +113,8 @@ def test_the_request_head_split_across_reads_at_its_blank_line():
 
 def test_two_pipelined_requests_get_the_first_answer_and_a_close():
     conn, wire, _ = connect()
-    conn.data_received(b"GET /favicon.ico HTTP/1.1\r\nHost: x\r\n\r\nGET /nope HTTP/1.1\r\nHost: x\r\n\r\n")
+    host = f"Host: {HOST}:{PORT}\r\n".encode()
+    conn.data_received(b"GET /favicon.ico HTTP/1.1\r\n" + host + b"\r\nGET /nope HTTP/1.1\r\n" + host + b"\r\n")
     assert bytes(wire.out).startswith(b"HTTP/1.1 204 ") and bytes(wire.out).count(b"HTTP/1.1") == 1
     assert wire.closed
 
