@@ -356,17 +356,27 @@ class TimeUnwrapper:
     """Unwraps the 32-bit microsecond timestamp (wraps every ~71.6 min) to an unbounded int.
 
     Each timestamp is placed at the signed 32-bit difference from the previous
-    one, so small backward steps (jitter, late frames) stay small.
+    one, so small backward steps (jitter, late frames) stay small.  After
+    ``restart()`` (the device restarted: its clock is a new one) the next
+    timestamp is placed at the last time given, and the ones after it count on
+    from there: host times never jump back or ahead across a device restart.
     """
 
     def __init__(self) -> None:
         self._raw: int | None = None
         self._t = 0
+        self._started = False
+
+    def restart(self) -> None:
+        """The sender's clock restarted: the next timestamp continues from the last time."""
+        self._raw = None
 
     def unwrap(self, raw: int) -> int:
         if self._raw is None:
-            self._raw, self._t = raw, raw
-            return raw
+            self._raw = raw
+            if not self._started:  # the very first timestamp is its own time
+                self._started, self._t = True, raw
+            return self._t
         diff = (raw - self._raw) % SEQ_MOD
         if diff >= SEQ_MOD // 2:
             diff -= SEQ_MOD
@@ -493,7 +503,8 @@ class Decoder:
         except UnsupportedFrame as exc:
             # The device numbered it: it takes its number (not lost), but is not delivered.
             if self._tracker is not None:
-                self._tracker.observe(seq)
+                if self._tracker.observe(seq)[0] == "resync":
+                    self._time.restart()  # as below: the next delivered frame's clock is a new one
                 self._sync_sequence_counters()
             self._unsupported(str(exc), len(chunk))
             return
@@ -505,6 +516,11 @@ class Decoder:
                 kind, lost_now = self._tracker.observe(seq)
             if lost_now or kind != "new":  # the next frame in order changes no sequence counter
                 self._sync_sequence_counters()
+                if kind in ("restart", "resync"):
+                    # The device restarted, and its clock with its counter: without this its
+                    # times would go back by how long it had run (a filter holding still
+                    # until they caught up), or jump ahead past 2**31 us.
+                    self._time.restart()
             if kind == "duplicate":
                 return
             late = kind == "late"

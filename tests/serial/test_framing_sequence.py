@@ -3,7 +3,8 @@
 One test per statement of the document: a HELLO restarts tracking (1.5.5), a
 host-direction type from the device touches nothing (1.4), a numbered
 unsupported frame takes its number, the frame that triggers a resync is
-delivered, duplicates' bytes are not skipped bytes.
+delivered, duplicates' bytes are not skipped bytes; and the clock restarts
+with the counter (times continue from the last, never back).
 """
 
 from __future__ import annotations
@@ -149,3 +150,76 @@ def test_duplicates_bytes_are_not_skipped_bytes():
     frame = report(1)
     decoder.receive_data(frame + frame + frame)
     assert counts(decoder, "duplicated", "frames_ok", "bytes_skipped", "bytes") == (2, 1, 0, 3 * len(frame))
+
+
+# -- the clock restarts with the counter (docs/serial-protocol.md 1.6, timestamps) --------
+
+RAN_US = [600_000_000, 2**31 + 5_000_000]  # ran 10 minutes; ran past 2**31 us (a jump back would look ahead)
+
+
+@pytest.mark.parametrize("ran_us", RAN_US)
+def test_times_continue_across_a_restarting_hello(ran_us):
+    """A device that restarts (HELLO with a new counter) restarts its clock too: its next
+    frames are placed right after the last time, never back by how long it ran, never ahead."""
+    decoder = Decoder()
+    decoder.receive_data(hello(7, ran_us) + report(8, ran_us + 1000) + report(9, ran_us + 2000))
+    decoder.receive_data(hello(0, 0) + report(1, 1000) + report(2, 2500))
+    times = [e.t_us for e in decoder.events_received()]
+    last = ran_us + 2000
+    assert times == [ran_us, ran_us + 1000, last, last, last + 1000, last + 2500]
+
+
+@pytest.mark.parametrize("ran_us", RAN_US)
+def test_times_continue_across_a_resync(ran_us):
+    """A restart without a HELLO (the counter jumped back a window or more): the same."""
+    decoder = Decoder()
+    decoder.receive_data(hello(1000, ran_us) + report(1001, ran_us + 1000))
+    decoder.receive_data(report(0, 0) + report(1, 1000))
+    assert decoder.counters["resyncs"] == 1
+    last = ran_us + 1000
+    assert [e.t_us for e in decoder.events_received()] == [ran_us, last, last, last + 1000]
+
+
+def test_a_hello_that_continues_the_numbering_keeps_the_clock():
+    """A HELLO answering a GET_DESCRIPTOR mid-stream is no restart: times unwrap as ever."""
+    decoder = Decoder()
+    decoder.receive_data(report(1, 5000) + hello(2, 6000) + report(3, 7000))
+    assert [e.t_us for e in decoder.events_received()] == [5000, 6000, 7000]
+
+
+def test_the_pointer_keeps_moving_after_the_device_restarts():
+    """Through the HID decoder and the default pipeline (the 1-euro filter on): a drag right
+    after a restart turns the ball at once.  (With times back by ten minutes the filter
+    held its output still until the new clock caught up.)"""
+    from arcball_hid.config import DeviceConfig
+    from arcball_hid.hidspec.decode import PointerDecoder
+    from arcball_hid.pointer.pipeline import Pipeline
+    from arcball_hid.reports import DeviceInfo, RawReport
+    from firmware_sim import Trackball
+
+    model = Trackball()
+    info = DeviceInfo(name=model.name, report_descriptor=model.descriptor, bus=0x06, vendor_id=1, product_id=2)
+    pointer = PointerDecoder(model.descriptor)
+    pipeline = Pipeline("dev", pointer.axes, DeviceConfig(name="dev", url="serial:/dev/null").settings_for(info))
+    framing = Decoder()
+
+    def drag(first_seq: int, t0: int, n: int) -> list:
+        framing.receive_data(b"".join(
+            encode_frame(FrameType.INPUT_REPORT, first_seq + i, t0 + 1000 * i, model.pack((4, 0), 1)) for i in range(n)))
+        out = []
+        for e in framing.events_received():
+            o = pipeline.feed(pointer.decode(RawReport(t_us=e.t_us, data=e.data)))
+            if o is not None:
+                out.append(o)
+        return out
+
+    framing.receive_data(hello(0, 600_000_000))
+    framing.events_received()
+    before = drag(1, 600_001_000, 50)
+    framing.receive_data(hello(0, 0))  # the device restarted
+    framing.events_received()
+    after = drag(1, 1000, 50)
+    assert len(after) == 50
+    w0, w1 = abs(before[-1].q[0]), abs(after[-1].q[0])
+    assert w1 < w0 - 0.005  # it went on turning (w = cos of half the angle from identity)
+    assert all(x.t_us < y.t_us for x, y in zip(after, after[1:]))
