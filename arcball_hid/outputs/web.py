@@ -349,6 +349,7 @@ class WebEndpoint:
         if len(hosts) > 1:
             return False
         names = {origin.partition("://")[2].lower() for origin in self.origins if origin is not None}
+        names |= {name.removesuffix(":80") for name in names}  # a browser leaves out http's own port
         return hosts[0].strip().lower() in names
 
     def file_response(self, path: str) -> Response:

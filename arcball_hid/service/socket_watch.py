@@ -57,13 +57,13 @@ class SocketWatch:
         try:
             inotify = INotify(nonblocking=True)
         except OSError as exc:  # the per-user instance limit
-            log.debug("socket %s: no inotify (%s); checking it every few seconds", path, exc)
+            log.debug("socket %s: no inotify (%s); checking it every SOCKET_CHECK_S", path, exc)
             return None
         try:
             inotify.add_watch(os.path.dirname(os.path.abspath(path)), _MASK)
         except OSError as exc:  # the directory gone, the watch limit reached, a file system without it
             inotify.close()
-            log.debug("socket %s: no inotify watch (%s); checking it every few seconds", path, exc)
+            log.debug("socket %s: no inotify watch (%s); checking it every SOCKET_CHECK_S", path, exc)
             return None
         return cls(path, inotify)
 
