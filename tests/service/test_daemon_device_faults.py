@@ -174,6 +174,48 @@ def _stall(stall_s: float) -> None:
         shutil.rmtree(workdir, ignore_errors=True)
 
 
+def test_device_restarting_with_the_port_open_turns_on_at_once():
+    """A firmware reset behind a USB-serial bridge: the port stays open, the device boots
+    again with a new counter and a new clock (a restarting HELLO, docs/serial-protocol.md
+    1.5.5 and 1.6).  Its drag turns the ball at once, and ``t`` does not go back: before
+    the fix its times were placed back by the ten minutes it had run, and the 1-euro
+    filter held the pointer still until they caught up."""
+    from arcball_hid.framing import Encoder
+
+    ran_us = 600_000_000
+    workdir = short_dir()
+    device = PtyDevice(str(workdir / "ttyACM0"))
+    device.plug()
+    d = DaemonProcess(workdir, "--device", f"dev=serial:{device.link}")
+    d.start()
+    try:
+        poll(device.requested, interval=0.002, what="GET_DESCRIPTOR")
+        device.boot(ran_us)
+        poll(lambda: d.device("dev")["state"] == "connected", what="connected")
+        device.reports(REPORTS_PER_CYCLE, ran_us + 1000, dx=20, dy=0)
+        poll(lambda: d.device("dev")["counters"]["reports"] == REPORTS_PER_CYCLE, what="the first drag")
+        with d.client() as c:
+            before = c.get("dev")
+        device.encoder = Encoder()  # the reset: the counter starts again at 0, the clock at 0
+        device.write(device.encoder.hello(0, device.model.descriptor, device.model.name))
+        device.reports(REPORTS_PER_CYCLE, 1000, dx=20, dy=0)
+        poll(lambda: d.device("dev")["counters"]["reports"] == 2 * REPORTS_PER_CYCLE, what="the drag after it")
+        with d.client() as c:
+            after = c.get("dev")
+        t = transport(d)
+        assert (t["hellos"], t["connects"], t["lost"], t["resyncs"]) == (2, 1, 0, 0)  # no reconnect, nothing lost
+        assert d.device("dev")["state"] == "connected"
+        w0, w1 = abs(before.q[0]), abs(after.q[0])
+        assert w1 < w0 - 0.01, (before.q, after.q)  # it went on turning the same way
+        assert after.t >= before.t
+        assert d.stop() == 0
+    finally:
+        d.stop()
+        if device.plugged:
+            device.unplug()
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
 def test_port_stalling():
     _stall(1.5)
 
