@@ -1,9 +1,10 @@
 """``kill -9`` at random moments under load: the state file is always valid and at most the documented age.
 
-The daemon runs in its own process with two devices: ``sim`` at 250 Hz (motion,
-subscribers: the load) and ``dev`` (an absent serial port) whose orientation a
-client keeps setting, each value unique and known, so the test knows when the
-daemon had each one (its reply).  At a random moment the daemon is killed with
+The daemon runs in its own process with two devices: ``sim``, firmware_sim at
+250 Hz on a pty in a process of its own (motion, subscribers: the load), and
+``dev`` (an absent serial port) whose orientation a client keeps setting, each
+value unique and known, so the test knows when the daemon had each one (its
+reply).  At a random moment the daemon is killed with
 SIGKILL; the state file must then decode, and the next start restores exactly
 what it holds.  Two kills in the default tier, a hundred under ``-m soak``.
 
@@ -38,12 +39,14 @@ from arcball_hid.service.state import decode_state
 
 INTERVAL_S = 0.1  # the default state_interval_ms
 
-# The probe: what the daemon's state loop does for one write, the same way (an asyncio timer,
-# then write_atomic in a worker thread), timed from when the write was due to when the loop
-# had it back; one line per write, on the monotonic clock the test reads too.
+# The probe: what the daemon's state loop does for one write, the same way (an asyncio timer
+# on the event loop the test daemon runs on, ARCBALL_HID_TEST_LOOP as in helpers.daemon; then
+# write_atomic in a worker thread), timed from when the write was due to when the loop had it
+# back; one line per write, on the monotonic clock the test reads too.
 PROBE = """
-import asyncio, sys
+import asyncio, os, sys
 from pathlib import Path
+from arcball_hid.service.loop import run
 from arcball_hid.service.state import encode_state, write_atomic
 path, interval = Path(sys.argv[1]), float(sys.argv[2])
 data = encode_state({"dev": (1.0, 0.0, 0.0, 0.0), "sim": (1.0, 0.0, 0.0, 0.0)})
@@ -58,7 +61,7 @@ async def main():
         print(due, done, flush=True)
         due = max(due + interval, done)
 
-asyncio.run(main())
+run(main(), os.environ.get("ARCBALL_HID_TEST_LOOP", "asyncio"))
 """
 
 
@@ -105,18 +108,28 @@ def _crash_cycles(kills: int, seed: int) -> list[dict]:
     workdir = short_dir()
     state = workdir / "state.json"
     probe = WriteProbe(workdir)
+    # The load device plays in its own process (issue 11: the built-in ``sim`` runs in a thread
+    # of the daemon, whose turns for the GIL delayed the state loop by milliseconds), on one pty
+    # that every daemon of the run opens again, as a device stays plugged in across restarts.
+    link = workdir / "ttyACM0"
+    firmware = subprocess.Popen(
+        [sys.executable, "-m", "firmware_sim", "--pty", "--link", str(link), "--opt", "rate=250", "--opt", "loop=1"],
+        stdout=subprocess.PIPE, cwd=str(ROOT), env=dict(os.environ, PYTHONPATH=str(ROOT)))
     results: list[dict] = []
     k = 0
     expected_restore = None
     d = None
     try:
+        assert firmware.stdout.readline().strip() == str(link).encode()
         for cycle in range(kills):
-            # 250 Hz: the sim runs inside the daemon, and at 1 kHz on this shared machine (load 15-20)
-            # it starved the daemon's own state loop (one kill in 100 found a 1.26 s old file).
-            d = DaemonProcess(workdir, "--device", "sim=sim?rate=250", "--device", f"dev=serial:{workdir / 'absent'}",
+            d = DaemonProcess(workdir, "--device", f"sim=serial:{link}", "--device", f"dev=serial:{workdir / 'absent'}",
                               state=state)
             d.start()
             started = time.monotonic()
+            deadline = started + 20
+            while d.device("sim")["state"] != "connected":  # its reports are the load
+                assert time.monotonic() < deadline, "the firmware never connected"
+                time.sleep(0.01)
             if expected_restore is not None:
                 with d.client() as c:
                     restored = c.get("dev").q
@@ -199,6 +212,8 @@ def _crash_cycles(kills: int, seed: int) -> list[dict]:
         if d is not None:  # a failed cycle's daemon, not killed yet
             d.stop()
         probe.stop()
+        firmware.kill()
+        firmware.wait(10)
         shutil.rmtree(workdir, ignore_errors=True)
 
 
