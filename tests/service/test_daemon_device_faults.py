@@ -14,6 +14,7 @@ schedstat``): that is the machine's, not the daemon's.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
@@ -142,9 +143,10 @@ def test_soak_device_vanishing_and_returning_a_hundred_times():
     _vanish_cycles(100)
 
 
-def _stall(stall_s: float) -> None:
-    """The port goes silent for ``stall_s`` while connected: no disconnect, the daemon answers throughout,
-    and the reports after the stall are all counted, none lost."""
+@contextlib.contextmanager
+def _connected_device(boot_t_us: int = 0):
+    """(device, daemon): a PtyDevice plugged in, booted at ``boot_t_us`` and connected to the
+    real daemon as ``dev``; everything stopped, unplugged and removed afterwards."""
     workdir = short_dir()
     device = PtyDevice(str(workdir / "ttyACM0"))
     device.plug()
@@ -152,8 +154,20 @@ def _stall(stall_s: float) -> None:
     d.start()
     try:
         poll(device.requested, interval=0.002, what="GET_DESCRIPTOR")
-        device.boot()
+        device.boot(boot_t_us)
         poll(lambda: d.device("dev")["state"] == "connected", what="connected")
+        yield device, d
+    finally:
+        d.stop()
+        if device.plugged:
+            device.unplug()
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _stall(stall_s: float) -> None:
+    """The port goes silent for ``stall_s`` while connected: no disconnect, the daemon answers throughout,
+    and the reports after the stall are all counted, none lost."""
+    with _connected_device() as (device, d):
         device.reports(50, 1000)
         poll(lambda: transport(d)["frames_ok"] == 51, what="the reports before the stall")
         answered = 0
@@ -168,10 +182,6 @@ def _stall(stall_s: float) -> None:
         t = transport(d)
         assert (t["lost"], t["disconnects"], t["connects"]) == (0, 0, 1)
         assert d.stop() == 0
-    finally:
-        d.stop()
-        device.unplug()
-        shutil.rmtree(workdir, ignore_errors=True)
 
 
 def test_device_restarting_with_the_port_open_turns_on_at_once():
@@ -183,15 +193,7 @@ def test_device_restarting_with_the_port_open_turns_on_at_once():
     from arcball_hid.framing import Encoder
 
     ran_us = 600_000_000
-    workdir = short_dir()
-    device = PtyDevice(str(workdir / "ttyACM0"))
-    device.plug()
-    d = DaemonProcess(workdir, "--device", f"dev=serial:{device.link}")
-    d.start()
-    try:
-        poll(device.requested, interval=0.002, what="GET_DESCRIPTOR")
-        device.boot(ran_us)
-        poll(lambda: d.device("dev")["state"] == "connected", what="connected")
+    with _connected_device(ran_us) as (device, d):
         device.reports(REPORTS_PER_CYCLE, ran_us + 1000, dx=20, dy=0)
         poll(lambda: d.device("dev")["counters"]["reports"] == REPORTS_PER_CYCLE, what="the first drag")
         with d.client() as c:
@@ -209,11 +211,6 @@ def test_device_restarting_with_the_port_open_turns_on_at_once():
         assert w1 < w0 - 0.01, (before.q, after.q)  # it went on turning the same way
         assert after.t >= before.t
         assert d.stop() == 0
-    finally:
-        d.stop()
-        if device.plugged:
-            device.unplug()
-        shutil.rmtree(workdir, ignore_errors=True)
 
 
 def test_port_stalling():
