@@ -126,6 +126,8 @@ class Output(abc.ABC):
     RECOVER_AFTER_SENDS: ClassVar[int] = 3  # datagram outputs only (see the module rules)
     RECONNECT_MIN_S: ClassVar[float] = 0.5
     RECONNECT_MAX_S: ClassVar[float] = 10.0
+    #: how long ``stop`` asks the task to end before it gives up on it (logged)
+    STOP_WAIT_S: ClassVar[float] = 2.0
 
     def __init__(self, url: str, *, name: str = "", clock: Callable[[], float] = time.monotonic) -> None:
         self.parts: SplitResult = self._split(url)
@@ -215,10 +217,19 @@ class Output(abc.ABC):
 
     async def stop(self) -> None:
         """End the task, send nothing more, release the destination.  Never raises."""
-        if self._task is not None:
-            self._task.cancel()
-            await asyncio.wait([self._task])
-            self._task = None
+        task, self._task = self._task, None
+        if task is not None:
+            # One cancel ends the task unless a library it awaits swallows it: Python 3.11's
+            # asyncio.wait_for does when its inner future completes at the same moment, and
+            # aiomqtt's publish waits in it.  The task then goes back to waiting for work,
+            # and only another cancel ends it.
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + self.STOP_WAIT_S
+            while not task.done() and loop.time() < deadline:
+                task.cancel()
+                await asyncio.wait([task], timeout=0.05)
+            if not task.done():
+                log.error("output=%s task did not stop within %.1f s; abandoned", self.name, self.STOP_WAIT_S)
         await self._close_quietly()
         self.connected, self.reason = False, "stopped"
         log.info("output=%s stopped", self.name)

@@ -223,3 +223,32 @@ def test_a_bug_in_open_is_counted_and_shown_not_a_silently_dead_task(caplog):
     assert status["counters"]["errors"] == 1 and not status["connected"]
     assert "internal error" in status["reason"] and "ZeroDivisionError" in status["reason"]
     assert any("open failed" in r.getMessage() for r in caplog.records)
+
+
+class Swallowing(Recording):
+    """A backend whose send swallows the cancellation it is in, as Python 3.11's
+    ``asyncio.wait_for`` (aiomqtt's publish waits in it) does when its inner future
+    completes at the moment of the cancel: the send returns as if nothing happened."""
+
+    async def _send(self, orientations: list[Orientation]) -> None:
+        try:
+            await self.gate.wait()
+        except asyncio.CancelledError:
+            asyncio.current_task().uncancel()  # what wait_for's race leaves: no cancel pending
+        self.sent.append(orientations)
+
+
+def test_stop_ends_the_task_even_when_a_send_swallowed_the_cancel():
+    async def body():
+        out = Swallowing("rec://h")
+        out.gate.clear()  # the send waits: the stop's cancel lands in it
+        out.start()
+        out.offer([o("a", 1)])
+        await asyncio.sleep(0.01)
+        task = out._task
+        await asyncio.wait_for(out.stop(), 5)  # before the fix: waited for the task forever
+        return out, task
+
+    out, task = asyncio.run(body())
+    assert task.done() and task.cancelled()
+    assert out.sent[0] == [o("a", 1)] and out.sent[-1] == []  # the send returned, then the close ran
