@@ -82,7 +82,6 @@ def test_an_undocumented_exception_and_a_hang_are_failures(tmp_path, monkeypatch
 def test_the_atheris_engine_runs_a_target_under_coverage_and_the_coverage_grows(tmp_path):
     """``--engine atheris`` (libFuzzer in a child process, the target's modules instrumented):
     a short run executes what it was asked, from the corpus, and finds new edges."""
-    pytest.importorskip("atheris")  # in the dev extra; the own engine above needs nothing
     result = fuzz.run_atheris(fuzz.TARGETS["framing"], 400, time_limit=5.0, work=tmp_path)
     assert result.failures == [] and result.exit_status == 0
     assert result.inputs == 400
@@ -95,7 +94,6 @@ def test_the_atheris_engine_runs_a_target_under_coverage_and_the_coverage_grows(
 def test_the_atheris_engine_saves_a_failing_input_with_the_command_that_reruns_it(tmp_path):
     """The same rules as the own engine: an input over the CPU bound (here every input: the
     bound is 10 microseconds) is a failure, saved where --reproduce runs it."""
-    pytest.importorskip("atheris")
     result = fuzz.run_atheris(fuzz.TARGETS["output_url"], 100, time_limit=0.00001, work=tmp_path)
     assert result.exit_status != 0
     saved = [f for f in result.failures if "--reproduce" in f]
