@@ -29,6 +29,8 @@ def fast_constructor(cls: type[T]) -> Callable[..., T]:
     every report, at up to 8 kHz.  The function returned takes the same arguments as
     ``cls`` (same names, order and defaults) and builds an equal object at about half
     the cost.  Only for classes without ``__post_init__`` or default factories (checked).
+    The HID decoder does the same for ``PointerReport`` inline, in the code it generates per
+    report ID (``hidspec/decode.py``), which saves this function's own call too.
     """
     fields = dataclasses.fields(cls)  # type: ignore[arg-type]
     if hasattr(cls, "__post_init__") or any(f.default_factory is not dataclasses.MISSING for f in fields):
