@@ -43,18 +43,21 @@ def test_a_deleted_socket_is_bound_again_and_a_replaced_one_is_left_alone_and_re
         assert d.status()["socket"] == {"path": str(d.socket), "problem": None, "rebinds": 1}
         assert d.log_text().count("was deleted; listening there again") == 1
         # 2. Replaced by a regular file: left alone, reported once, the connected clients served on.
-        d.socket.unlink()
-        d.socket.write_text("someone else's file\n")
+        # Replaced in one step (a rename over it): between an unlink and a new file the path is
+        # free, and the daemon, woken by inotify at once, would rightly bind there again first.
+        spare = d.socket.with_name("spare")
+        spare.write_text("someone else's file\n")
+        spare.replace(d.socket)
         poll(lambda: keeper.status()["socket"]["problem"], SOCKET_CHECK_S + MARGIN_S, what="the problem reported")
         assert "replaced" in keeper.status()["socket"]["problem"]
         assert d.socket.read_text() == "someone else's file\n"  # not touched
         n = len(got)
         poll(lambda: len(got) > n + 5, what="the stream going on")
         # 3. Replaced by another program's live socket: left alone as well.
-        d.socket.unlink()
         other = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        other.bind(str(d.socket))
+        other.bind(str(spare))
         other.listen(1)
+        spare.replace(d.socket)  # in one step, as above
         poll(lambda: keeper.status()["socket"]["problem"] and keeper.status()["server"]["connections"], what="a check")
         assert "replaced" in keeper.status()["socket"]["problem"]
         other.close()
